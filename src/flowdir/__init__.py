@@ -1,0 +1,1 @@
+"""flowdir: which way things move and how fast, from a displacement or from optical flow."""
