@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from . import motion
 from .motion import FlowdirError
 
-__all__ = ["FlowField"]
+__all__ = ["FlowField", "forward_backward_mask"]
 
 
 @dataclass
@@ -102,3 +102,35 @@ class FlowField:
             self.dx, dy, dt=self.dt, reference=reference, y_axis=y_axis,
             angle_range=angle_range, units=units, noise_floor=noise_floor,
         )
+
+
+def forward_backward_mask(
+    forward: FlowField, backward: FlowField, *, alpha: float = 0.01, beta: float = 0.5
+) -> NDArray[np.bool_]:
+    """Pixels whose forward flow is undone by the backward flow (occlusion test).
+
+    A pixel is consistent when ``|w(x) + ŵ(x + w(x))|² < alpha (|w|² + |ŵ|²) + beta``
+    with ``w`` the forward and ``ŵ`` the backward flow sampled where ``w`` lands,
+    the criterion of Sundaram, Brox and Keutzer (2010). Pixels whose flow leaves
+    the frame are inconsistent.
+
+    References
+    ----------
+    N. Sundaram, T. Brox, K. Keutzer, "Dense point trajectories by GPU-accelerated
+    large displacement optical flow", ECCV 2010.
+    """
+    import cv2
+
+    if forward.shape != backward.shape:
+        raise FlowdirError(
+            f"forward and backward flows differ in shape: {forward.shape} vs {backward.shape}"
+        )
+    h, w = forward.shape
+    gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    mx, my = gx + forward.dx, gy + forward.dy
+    bdx = cv2.remap(backward.dx, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    bdy = cv2.remap(backward.dy, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    err = (forward.dx + bdx) ** 2 + (forward.dy + bdy) ** 2
+    bound = alpha * (forward.dx**2 + forward.dy**2 + bdx**2 + bdy**2) + beta
+    inside = (mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)
+    return (err < bound) & inside
