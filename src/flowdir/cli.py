@@ -40,13 +40,28 @@ def cli() -> None:
 
 
 def _angle_options(f: Any) -> Any:
-    f = click.option("--range", "angle_range", type=RANGE_CHOICE, default="signed",
-                     show_default=True,
-                     help="signed: (−180°, 180°]; unsigned: [0°, 360°).")(f)
-    f = click.option("--y-axis", type=Y_AXIS_CHOICE, default="down", show_default=True,
-                     help="down: image coordinates (dy > 0 is down on screen); up: math.")(f)
-    f = click.option("--reference", type=REFERENCE_CHOICE, default="right-ccw", show_default=True,
-                     help="Where 0° lies on screen and which way angles turn (up-cw = compass).")(f)
+    f = click.option(
+        "--range",
+        "angle_range",
+        type=RANGE_CHOICE,
+        default="signed",
+        show_default=True,
+        help="signed: (−180°, 180°]; unsigned: [0°, 360°).",
+    )(f)
+    f = click.option(
+        "--y-axis",
+        type=Y_AXIS_CHOICE,
+        default="down",
+        show_default=True,
+        help="down: image coordinates (dy > 0 is down on screen); up: math.",
+    )(f)
+    f = click.option(
+        "--reference",
+        type=REFERENCE_CHOICE,
+        default="right-ccw",
+        show_default=True,
+        help="Where 0° lies on screen and which way angles turn (up-cw = compass).",
+    )(f)
     return f
 
 
@@ -58,22 +73,42 @@ def _angle_options(f: Any) -> Any:
 @_angle_options
 @click.option("--sigma-px", type=float, help="1σ error of each displacement component, px.")
 @click.option("--sigma-dt", type=float, help="1σ error of the time step, s.")
-@click.option("--noise-floor", type=float, default=0.0, show_default=True,
-              help="Displacements this short (px) count as no motion.")
-@click.option("--csv", "csv_path", type=click.Path(dir_okay=False, allow_dash=True),
-              help="Rows with columns dx, dy and dt or fps ('-' = stdin); CSV out on stdout.")
+@click.option(
+    "--noise-floor",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Displacements this short (px) count as no motion.",
+)
+@click.option(
+    "--csv",
+    "csv_path",
+    type=click.Path(dir_okay=False, allow_dash=True),
+    help="Rows with columns dx, dy and dt or fps ('-' = stdin); CSV out on stdout.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def calc(dx: float | None, dy: float | None, dt: float | None, fps: float | None,
-         reference: str, y_axis: str, angle_range: str, sigma_px: float | None,
-         sigma_dt: float | None, noise_floor: float, csv_path: str | None,
-         as_json: bool) -> None:
+def calc(
+    dx: float | None,
+    dy: float | None,
+    dt: float | None,
+    fps: float | None,
+    reference: str,
+    y_axis: str,
+    angle_range: str,
+    sigma_px: float | None,
+    sigma_dt: float | None,
+    noise_floor: float,
+    csv_path: str | None,
+    as_json: bool,
+) -> None:
     """Velocity, speed and direction of one displacement (or of every row of a CSV).
 
     \b
     Example:  flowdir calc --dx 15 --dy -8 --dt 0.04
     """
-    opts = dict(reference=reference, y_axis=y_axis, angle_range=angle_range,
-                noise_floor=noise_floor)
+    opts = dict(
+        reference=reference, y_axis=y_axis, angle_range=angle_range, noise_floor=noise_floor
+    )
     if csv_path is not None:
         if dx is not None or dy is not None:
             raise FlowdirError("--csv reads dx and dy from the file; drop --dx/--dy")
@@ -84,8 +119,9 @@ def calc(dx: float | None, dy: float | None, dt: float | None, fps: float | None
             raise FlowdirError(f"{name} is required (a displacement in pixels)")
     m = motion.compute(dx, dy, dt=dt, fps=fps, sigma_px=sigma_px, sigma_dt=sigma_dt, **opts)
     out = m.to_dict()
-    out.update(dx=dx, dy=dy, dt=None if m.per_frame else (dt if dt is not None else 1 / fps),
-               fps=fps)
+    out.update(
+        dx=dx, dy=dy, dt=None if m.per_frame else (dt if dt is not None else 1 / fps), fps=fps
+    )
     if as_json:
         click.echo(json.dumps(out))
     else:
@@ -100,8 +136,11 @@ def _print_calc(r: dict[str, Any]) -> None:
         pm_d = f" ± {_fmt(r['direction_sigma_deg'], 3)}°"
         if not r["direction_determined"]:
             pm_d += "  (not determined: displacement within 3σ of zero)"
-    direction = "undefined (no motion)" if r["direction_deg"] is None else (
-        f"{r['direction_deg']:.2f}°{pm_d}")
+    direction = (
+        "undefined (no motion)"
+        if r["direction_deg"] is None
+        else (f"{r['direction_deg']:.2f}°{pm_d}")
+    )
     time = "per frame (no --dt/--fps)" if r["dt"] is None else f"{_fmt(r['dt'])} s"
     rows = [
         ("input", f"dx {_fmt(r['dx'])} px, dy {_fmt(r['dy'])} px, dt {time}"),
@@ -122,7 +161,7 @@ _CSV_BATCH = 65536
 
 def _csv_rows(path: str) -> Iterator[tuple[int, dict[str, str]]]:
     try:
-        f = sys.stdin if path == "-" else open(path, newline="", encoding="utf-8")  # noqa: SIM115
+        f = sys.stdin if path == "-" else open(path, newline="", encoding="utf-8")
     except OSError as exc:
         raise FlowdirError(f"--csv {path}: cannot open ({exc.strerror})") from None
     with f:
@@ -133,14 +172,22 @@ def _csv_rows(path: str) -> Iterator[tuple[int, dict[str, str]]]:
         reader.fieldnames = names
         missing = [c for c in ("dx", "dy") if c not in names]
         if missing:
-            raise FlowdirError(f"{path}: missing column(s) {', '.join(missing)}; header is "
-                               f"{','.join(names)}")
+            raise FlowdirError(
+                f"{path}: missing column(s) {', '.join(missing)}; header is {','.join(names)}"
+            )
         for row in reader:
             yield reader.line_num, row
 
 
-def _calc_csv(path: str, *, dt: float | None, fps: float | None, sigma_px: float | None,
-              sigma_dt: float | None, **opts: Any) -> None:
+def _calc_csv(
+    path: str,
+    *,
+    dt: float | None,
+    fps: float | None,
+    sigma_px: float | None,
+    sigma_dt: float | None,
+    **opts: Any,
+) -> None:
     """Stream a CSV of displacements through the calculator, one batch at a time."""
     out = csv.writer(sys.stdout, lineterminator="\n")
     header_done = False
@@ -158,29 +205,42 @@ def _calc_csv(path: str, *, dt: float | None, fps: float | None, sigma_px: float
                     vals[i] = float(row[col])
                 except (TypeError, ValueError):
                     raise FlowdirError(
-                        f"{path}:{line}: column {col}: {row[col]!r} is not a number") from None
+                        f"{path}:{line}: column {col}: {row[col]!r} is not a number"
+                    ) from None
             arrays[col] = vals
         if per_row_time and (dt is not None or fps is not None):
-            raise FlowdirError(f"{path} has a {'dt' if 'dt' in cols else 'fps'} column; "
-                               "drop --dt/--fps")
+            raise FlowdirError(
+                f"{path} has a {'dt' if 'dt' in cols else 'fps'} column; drop --dt/--fps"
+            )
         t = {"dt": arrays.get("dt", dt), "fps": arrays.get("fps", fps)}
         try:
-            m = motion.compute(arrays["dx"], arrays["dy"], sigma_px=sigma_px,
-                               sigma_dt=sigma_dt, **t, **opts)
+            m = motion.compute(
+                arrays["dx"], arrays["dy"], sigma_px=sigma_px, sigma_dt=sigma_dt, **t, **opts
+            )
         except FlowdirError as exc:
             raise _bad_row(path, batch, arrays, t) or exc from None
         names = ["dx", "dy", "vx", "vy", "speed", "direction_deg", "moving", "compass"]
-        cols_out = [arrays["dx"], arrays["dy"], m.vx, m.vy, m.speed,
-                    motion.to_degrees(m.direction, m.units), m.moving,
-                    motion.compass(m.direction, reference=m.reference, units=m.units)]
+        cols_out = [
+            arrays["dx"],
+            arrays["dy"],
+            m.vx,
+            m.vy,
+            m.speed,
+            motion.to_degrees(m.direction, m.units),
+            m.moving,
+            motion.compass(m.direction, reference=m.reference, units=m.units),
+        ]
         if m.speed_sigma is not None:
             names += ["speed_sigma", "direction_sigma_deg", "direction_determined"]
-            cols_out += [np.broadcast_to(m.speed_sigma, m.speed.shape),
-                         np.broadcast_to(motion.to_degrees(m.direction_sigma, m.units),
-                                         m.speed.shape), m.determined]
+            cols_out += [
+                np.broadcast_to(m.speed_sigma, m.speed.shape),
+                np.broadcast_to(motion.to_degrees(m.direction_sigma, m.units), m.speed.shape),
+                m.determined,
+            ]
         if not header_done:
-            out.writerow([*names[:2], *[c for c in ("dt", "fps") if c in cols],
-                          *names[2:], "speed_unit"])
+            out.writerow(
+                [*names[:2], *[c for c in ("dt", "fps") if c in cols], *names[2:], "speed_unit"]
+            )
             header_done = True
         time_cols = [arrays[c] for c in ("dt", "fps") if c in cols]
         text = [_column_text(c) for c in cols_out[:2] + time_cols + cols_out[2:]]
@@ -205,14 +265,17 @@ def _column_text(col: Any) -> list[str]:
     return ["" if not math.isfinite(v) else repr(round(v, 9)) for v in arr.tolist()]
 
 
-def _bad_row(path: str, batch: list[tuple[int, dict[str, str]]], arrays: dict[str, Any],
-             t: dict[str, Any]) -> FlowdirError | None:
+def _bad_row(
+    path: str, batch: list[tuple[int, dict[str, str]]], arrays: dict[str, Any], t: dict[str, Any]
+) -> FlowdirError | None:
     """The error of the first row the calculator rejects, with its CSV line number."""
     for i, (line, _row) in enumerate(batch):
         try:
-            motion.compute(arrays["dx"][i], arrays["dy"][i],
-                           **{k: (v[i] if isinstance(v, np.ndarray) else v)
-                              for k, v in t.items()})
+            motion.compute(
+                arrays["dx"][i],
+                arrays["dy"][i],
+                **{k: (v[i] if isinstance(v, np.ndarray) else v) for k, v in t.items()},
+            )
         except FlowdirError as exc:
             return FlowdirError(f"{path}:{line}: {exc}")
     return None

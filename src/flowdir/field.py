@@ -99,8 +99,14 @@ class FlowField:
         y_axis = motion._choice("y_axis", y_axis, motion.Y_AXES)
         dy = self.dy if y_axis == "down" else -self.dy
         return motion.compute(
-            self.dx, dy, dt=self.dt, reference=reference, y_axis=y_axis,
-            angle_range=angle_range, units=units, noise_floor=noise_floor,
+            self.dx,
+            dy,
+            dt=self.dt,
+            reference=reference,
+            y_axis=y_axis,
+            angle_range=angle_range,
+            units=units,
+            noise_floor=noise_floor,
         )
 
 

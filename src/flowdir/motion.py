@@ -205,7 +205,9 @@ def _check_floor(noise_floor: float) -> float:
     return floor
 
 
-def _non_finite(name_p: str, name_q: str, p: np.ndarray, q: np.ndarray, offset: int) -> FlowdirError:
+def _non_finite(
+    name_p: str, name_q: str, p: np.ndarray, q: np.ndarray, offset: int
+) -> FlowdirError:
     for name, arr in ((name_p, p), (name_q, q)):
         bad = ~np.isfinite(arr)
         if bad.any():
@@ -347,8 +349,13 @@ def direction(
     33.69
     """
     return polar(
-        dx, dy, reference=reference, y_axis=y_axis, angle_range=angle_range,
-        units=units, noise_floor=noise_floor,
+        dx,
+        dy,
+        reference=reference,
+        y_axis=y_axis,
+        angle_range=angle_range,
+        units=units,
+        noise_floor=noise_floor,
     )[1]
 
 
@@ -363,7 +370,7 @@ def speed(
     50.0
     """
     step = resolve_dt(dt, fps)
-    shape, dtype, fx, fy = _displacements(dx, dy, step)
+    shape, _dtype, fx, fy = _displacements(dx, dy, step)
     s = np.hypot(fx, fy)
     if not np.isfinite(s).all():
         raise _non_finite("dx", "dy", fx, fy, 0)
@@ -393,9 +400,9 @@ def velocity(
     if step is None:
         return fx.copy().reshape(shape)[()], fy.copy().reshape(shape)[()]
     step = _per_element(step, shape)
-    return (fx / step).astype(dtype, copy=False).reshape(shape)[()], (
-        fy / step
-    ).astype(dtype, copy=False).reshape(shape)[()]
+    return (fx / step).astype(dtype, copy=False).reshape(shape)[()], (fy / step).astype(
+        dtype, copy=False
+    ).reshape(shape)[()]
 
 
 # --- the whole calculation -------------------------------------------------------
@@ -436,12 +443,12 @@ class Motion:
 
     def description(self, decimals: int = 1) -> str:
         """Plain words for a single result (see :func:`describe`)."""
-        return describe(self.direction, reference=self.reference, units=self.units,
-                        decimals=decimals)
+        return describe(
+            self.direction, reference=self.reference, units=self.units, decimals=decimals
+        )
 
     def compass(self, points: int = 8) -> Any:
-        return compass(self.direction, reference=self.reference, units=self.units,
-                       points=points)
+        return compass(self.direction, reference=self.reference, units=self.units, points=points)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict of a single (scalar) result. Undefined angles are None."""
@@ -526,8 +533,14 @@ def compute(
     if sigma_dt is not None and step is None:
         raise FlowdirError("sigma_dt needs dt or fps: without a time step there is nothing to vary")
     spd, ang, mov = polar(
-        dx, dy, dt=step, reference=reference, y_axis=y_axis, angle_range=angle_range,
-        units=units, noise_floor=noise_floor,
+        dx,
+        dy,
+        dt=step,
+        reference=reference,
+        y_axis=y_axis,
+        angle_range=angle_range,
+        units=units,
+        noise_floor=noise_floor,
     )
     vx, vy = velocity(dx, dy, dt=step)
     sig_d = sig_v = det = None
@@ -546,10 +559,19 @@ def compute(
         sig_v = np.asarray(sig_v, dtype)[()]
         det = np.asarray(det)[()]
     return Motion(
-        vx=vx, vy=vy, speed=spd, direction=ang, moving=mov,
-        reference=_reference(reference).name, y_axis=y_axis, angle_range=angle_range,
-        units=units, per_frame=step is None,
-        direction_sigma=sig_d, speed_sigma=sig_v, determined=det,
+        vx=vx,
+        vy=vy,
+        speed=spd,
+        direction=ang,
+        moving=mov,
+        reference=_reference(reference).name,
+        y_axis=y_axis,
+        angle_range=angle_range,
+        units=units,
+        per_frame=step is None,
+        direction_sigma=sig_d,
+        speed_sigma=sig_v,
+        determined=det,
     )
 
 
@@ -627,8 +649,24 @@ def unit_vector(
     return np.cos(phi)[()], (u_sign * np.sin(phi))[()]
 
 
-_COMPASS16 = ("N", "NNE", "NE", "ENE", "E", "ESE", "SE", "SSE",
-              "S", "SSW", "SW", "WSW", "W", "WNW", "NW", "NNW")
+_COMPASS16 = (
+    "N",
+    "NNE",
+    "NE",
+    "ENE",
+    "E",
+    "ESE",
+    "SE",
+    "SSE",
+    "S",
+    "SSW",
+    "SW",
+    "WSW",
+    "W",
+    "WNW",
+    "NW",
+    "NNW",
+)
 
 
 def compass(
@@ -643,13 +681,21 @@ def compass(
     """
     if points not in (8, 16):
         raise FlowdirError(f"points={points!r} is not allowed; choose one of: 8, 16")
-    bearing = np.asarray(convert(angle, from_reference=_reference(reference).name,
-                                 to_reference="up-cw", units=units, angle_range="unsigned"))
+    bearing = np.asarray(
+        convert(
+            angle,
+            from_reference=_reference(reference).name,
+            to_reference="up-cw",
+            units=units,
+            angle_range="unsigned",
+        )
+    )
     bearing = to_degrees(bearing, units)
-    names = np.array(_COMPASS16[:: 16 // points] + ("",))
+    names = np.array((*_COMPASS16[::16 // points], ""))
     finite = np.isfinite(bearing)
-    idx = np.where(finite, np.round(np.where(finite, bearing, 0) / (360 / points)) % points,
-                   points).astype(int)
+    idx = np.where(
+        finite, np.round(np.where(finite, bearing, 0) / (360 / points)) % points, points
+    ).astype(int)
     out = names[idx]
     return str(out) if out.ndim == 0 else out
 
