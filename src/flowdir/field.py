@@ -50,7 +50,7 @@ class FlowField:
         self.dy = np.asarray(self.dy, dtype=np.float32)
         if self.dx.ndim != 2 or self.dx.shape != self.dy.shape:
             raise FlowdirError(
-                f"dx and dy must be 2-D arrays of one shape; got {self.dx.shape} and {self.dy.shape}"
+                f"dx and dy must be 2-D arrays of one shape; got {self.dx.shape}, {self.dy.shape}"
             )
         if self.valid is not None:
             self.valid = np.asarray(self.valid, dtype=bool)

@@ -212,7 +212,7 @@ def _non_finite(
         bad = ~np.isfinite(arr)
         if bad.any():
             return FlowdirError(
-                f"{name} must be finite; got {arr[bad][0]} at flat index {offset + int(bad.argmax())}"
+                f"{name} must be finite; got {arr[bad][0]} at index {offset + int(bad.argmax())}"
             )
     return FlowdirError("dx and dy are too large: their length overflows the float type")
 
