@@ -1,22 +1,39 @@
-"""FlowField: a dense per-pixel displacement field between two frames.
+"""FlowField: a dense per-pixel displacement field between two frames, and its statistics.
 
 Axes are image axes: ``dx`` to the right, ``dy`` **down** on screen, in pixels,
 from the first frame to the second, so that ``frame0(x, y) ≈ frame1(x + dx, y + dy)``.
-Every angle is computed by :mod:`flowdir.motion`.
+Every angle is computed by :mod:`flowdir.motion`; circular means by
+:mod:`flowdir.circular`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from . import motion
+from . import circular, motion
 from .motion import FlowdirError
 
-__all__ = ["FlowField", "forward_backward_mask"]
+__all__ = [
+    "CameraMotion",
+    "FlowField",
+    "FlowStats",
+    "Region",
+    "estimate_noise_floor",
+    "forward_backward_mask",
+    "grid_regions",
+]
+
+CameraModel = Literal["affine", "homography"]
+
+#: Below this length (px) no flow method resolves motion; the automatic noise floor never
+#: goes lower.
+MIN_NOISE_FLOOR = 0.05
 
 
 @dataclass
@@ -109,6 +126,111 @@ class FlowField:
             noise_floor=noise_floor,
         )
 
+    def _selection(self, region: Region | None, use_valid: bool) -> tuple[NDArray, int]:
+        sel = np.ones(self.shape, bool) if region is None else region.mask(self.shape)
+        n_region = int(sel.sum())
+        if use_valid and self.valid is not None:
+            sel &= self.valid
+        return sel, n_region
+
+    def noise_floor(self, region: Region | None = None, use_valid: bool = True) -> float:
+        """The automatic noise floor (px), see :func:`estimate_noise_floor`."""
+        return estimate_noise_floor(self, self._selection(region, use_valid)[0])
+
+    def statistics(
+        self,
+        *,
+        reference: str = "right-ccw",
+        units: motion.Units = "deg",
+        region: Region | None = None,
+        noise_floor: float | None = None,
+        use_valid: bool = True,
+        camera: CameraModel | None = None,
+    ) -> FlowStats:
+        """Dominant direction, coherence, speed and moving fraction of the field.
+
+        Parameters
+        ----------
+        reference, units
+            How to express directions (see :mod:`flowdir.motion`).
+        region : Region, optional
+            Only pixels inside it.
+        noise_floor : float, optional
+            Pixels whose displacement is at most this long (px) count as still;
+            by default chosen from the field (:func:`estimate_noise_floor`).
+        use_valid : bool
+            Only trusted pixels (``valid``), the default.
+        camera : {"affine", "homography"}, optional
+            Also fit the global (camera) motion with RANSAC and report the
+            residual object motion apart from it (``.camera``, ``.objects``).
+
+        Returns
+        -------
+        FlowStats
+        """
+        sel, n_region = self._selection(region, use_valid)
+        floor = (
+            estimate_noise_floor(self, sel)
+            if noise_floor is None
+            else (motion._check_floor(noise_floor))
+        )
+        out = _stats(self.dx, self.dy, sel, n_region, floor, self.dt, reference, units)
+        if camera is None:
+            return out
+        model = motion._choice("camera", camera, ("affine", "homography"))
+        cam = _fit_camera(self.dx, self.dy, sel, model, max(floor, 0.1), reference, units, self.dt)
+        if cam is None:
+            return FlowStats(**{**out.__dict__, "camera": None, "objects": None})
+        cx, cy = cam.flow(self.shape)
+        objects = _stats(
+            self.dx - cx, self.dy - cy, sel, n_region, floor, self.dt, reference, units
+        )
+        return FlowStats(**{**out.__dict__, "camera": cam, "objects": objects})
+
+    def grid_statistics(
+        self, rows: int, cols: int, **kwargs: Any
+    ) -> list[tuple[Region, FlowStats]]:
+        """:meth:`statistics` for each cell of a ``rows × cols`` grid, row by row."""
+        return [
+            (r, self.statistics(region=r, **kwargs)) for r in grid_regions(self.shape, rows, cols)
+        ]
+
+    def histogram(
+        self,
+        *,
+        bins: int = 16,
+        weights: circular.Weights = "magnitude",
+        reference: str = "right-ccw",
+        units: motion.Units = "deg",
+        region: Region | None = None,
+        noise_floor: float | None = None,
+        use_valid: bool = True,
+    ) -> circular.Histogram:
+        """Direction histogram of the moving pixels (see :func:`flowdir.circular.histogram`)."""
+        sel, _ = self._selection(region, use_valid)
+        floor = estimate_noise_floor(self, sel) if noise_floor is None else noise_floor
+        return circular.histogram(
+            self.dx[sel],
+            self.dy[sel],
+            bins=bins,
+            weights=weights,
+            noise_floor=floor,
+            reference=reference,
+            units=units,
+        )
+
+    def compensate(self, camera: CameraMotion) -> FlowField:
+        """The residual (object) motion after removing the global motion ``camera``."""
+        cx, cy = camera.flow(self.shape)
+        return FlowField(
+            self.dx - cx,
+            self.dy - cy,
+            dt=self.dt,
+            valid=self.valid,
+            method=self.method,
+            params={**self.params, "compensated": camera.model},
+        )
+
 
 def forward_backward_mask(
     forward: FlowField, backward: FlowField, *, alpha: float = 0.01, beta: float = 0.5
@@ -140,3 +262,359 @@ def forward_backward_mask(
     bound = alpha * (forward.dx**2 + forward.dy**2 + bdx**2 + bdy**2) + beta
     inside = (mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)
     return (err < bound) & inside
+
+
+# --- regions ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Region:
+    """A region of interest in pixel coordinates (x right, y down, origin top-left).
+
+    Either a rectangle ``(x, y, w, h)`` or a polygon of (x, y) vertices.
+    """
+
+    name: str = ""
+    rect: tuple[int, int, int, int] | None = None
+    polygon: tuple[tuple[float, float], ...] | None = None
+
+    def __post_init__(self) -> None:
+        if (self.rect is None) == (self.polygon is None):
+            raise FlowdirError("a region is either a rectangle (x, y, w, h) or a polygon")
+        if self.rect is not None:
+            if self.rect[2] <= 0 or self.rect[3] <= 0:
+                raise FlowdirError(f"region {self.label}: width and height must be > 0")
+        if self.polygon is not None and len(self.polygon) < 3:
+            raise FlowdirError(f"region {self.label}: a polygon needs at least 3 vertices")
+
+    @property
+    def label(self) -> str:
+        if self.name:
+            return self.name
+        if self.rect is not None:
+            return "rect " + ",".join(str(v) for v in self.rect)
+        return f"polygon of {len(self.polygon or ())} vertices"
+
+    @classmethod
+    def parse(cls, text: str, name: str = "") -> Region:
+        """``"x,y,w,h"`` (a rectangle) or ``"x1,y1 x2,y2 x3,y3 …"`` (a polygon).
+
+        An optional ``"name="`` prefix names the region.
+        """
+        raw = text.strip()
+        if "=" in raw:
+            name, raw = (p.strip() for p in raw.split("=", 1))
+        poly = rect = None
+        try:
+            if " " in raw or ";" in raw:
+                pts = [p for p in raw.replace(";", " ").split() if p]
+                poly = tuple(tuple(float(v) for v in p.split(",")) for p in pts)
+                if any(len(p) != 2 for p in poly):
+                    raise ValueError
+            else:
+                rect = tuple(round(float(v)) for v in raw.split(","))
+                if len(rect) != 4:
+                    raise ValueError
+        except ValueError:
+            raise FlowdirError(
+                f"region {text!r}: expected x,y,w,h (a rectangle) or 'x1,y1 x2,y2 x3,y3' "
+                "(a polygon), in pixels"
+            ) from None
+        return cls(name=name, rect=rect, polygon=poly)  # type: ignore[arg-type]
+
+    def mask(self, shape: tuple[int, int]) -> NDArray[np.bool_]:
+        """Boolean mask of the region's pixels in a frame of ``shape`` (H, W)."""
+        h, w = shape
+        out = np.zeros((h, w), np.uint8)
+        if self.rect is not None:
+            x, y, rw, rh = self.rect
+            out[max(y, 0) : max(y + rh, 0), max(x, 0) : max(x + rw, 0)] = 1
+        else:
+            pts = np.round(np.asarray(self.polygon, np.float64)).astype(np.int32)
+            cv2.fillPoly(out, [pts], 1)
+        if not out.any():
+            raise FlowdirError(f"region {self.label} lies outside the {w}×{h} frame")
+        return out.astype(bool)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: v for k, v in asdict(self).items() if v not in (None, "")}
+
+
+def grid_regions(shape: tuple[int, int], rows: int, cols: int) -> list[Region]:
+    """``rows × cols`` rectangles tiling a frame of ``shape`` (H, W), row by row."""
+    if rows < 1 or cols < 1:
+        raise FlowdirError(f"grid must be at least 1×1 cells; got {rows}×{cols}")
+    h, w = shape
+    ys = np.linspace(0, h, rows + 1).round().astype(int)
+    xs = np.linspace(0, w, cols + 1).round().astype(int)
+    if rows > h or cols > w:
+        raise FlowdirError(f"grid {rows}×{cols} has more cells than the {w}×{h} frame has pixels")
+    return [
+        Region(
+            name=f"r{r}c{c}",
+            rect=(int(xs[c]), int(ys[r]), int(xs[c + 1] - xs[c]), int(ys[r + 1] - ys[r])),
+        )
+        for r in range(rows)
+        for c in range(cols)
+    ]
+
+
+# --- statistics ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CameraMotion:
+    """Global image motion fitted to the flow (RANSAC): what the camera did to the scene.
+
+    ``dx``, ``dy`` are the global motion of the image content at the frame centre
+    (px, image axes): a camera panning right makes the scene move left (dx < 0).
+
+    Attributes
+    ----------
+    model : "affine" or "homography"
+    matrix : 3×3 list mapping frame-0 pixel (x, y, 1) to frame 1.
+    dx, dy : background displacement at the frame centre, px.
+    speed : its speed (px/s, or px/frame without dt).
+    direction : its direction under the statistics' reference; NaN when still.
+    rotation : rotation of the image content, counter-clockwise on screen, in ``units``.
+    scale : zoom factor (> 1: the scene grows, the camera moved closer or zoomed in).
+    inlier_fraction : share of sampled pixels that follow the global motion.
+    """
+
+    model: str
+    matrix: list[list[float]]
+    dx: float
+    dy: float
+    speed: float
+    direction: float
+    rotation: float
+    scale: float
+    inlier_fraction: float
+
+    def flow(self, shape: tuple[int, int]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """The displacement the global motion alone gives every pixel of ``shape``."""
+        h, w = shape
+        xs, ys = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        m = np.asarray(self.matrix)
+        px = m[0, 0] * xs + m[0, 1] * ys + m[0, 2]
+        py = m[1, 0] * xs + m[1, 1] * ys + m[1, 2]
+        if self.model == "homography":
+            pw = m[2, 0] * xs + m[2, 1] * ys + m[2, 2]
+            px, py = px / pw, py / pw
+        return (px - xs).astype(np.float32), (py - ys).astype(np.float32)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        return {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()
+        }
+
+
+@dataclass(frozen=True)
+class FlowStats:
+    """Direction and speed statistics of a flow field (or of a region of it).
+
+    Attributes
+    ----------
+    dominant_direction : float
+        Magnitude-weighted circular mean direction of the moving pixels, under
+        ``reference`` in ``units``; NaN when nothing moves.
+    coherence : float
+        Mean resultant length in [0, 1] of the moving pixels' directions
+        (magnitude-weighted): 1 = all move one way.
+    spread : float
+        Circular standard deviation of the directions, in ``units``.
+    speed_median, speed_mean, speed_p10, speed_p90 : float
+        Speed of the moving pixels (0 when nothing moves), in ``speed_unit``.
+    moving_fraction : float
+        Share of the considered pixels that move (|d| > ``noise_floor``).
+    valid_fraction : float
+        Share of the region's pixels that were trusted (the field's ``valid``).
+    noise_floor : float
+        Displacement (px) at or below which a pixel counts as still.
+    pixels : int
+        Pixels considered (in the region and valid).
+    camera : CameraMotion or None
+        The global motion, when asked for.
+    objects : FlowStats or None
+        Statistics of the residual motion after removing ``camera``.
+    """
+
+    dominant_direction: float
+    coherence: float
+    spread: float
+    speed_median: float
+    speed_mean: float
+    speed_p10: float
+    speed_p90: float
+    speed_unit: str
+    moving_fraction: float
+    valid_fraction: float
+    noise_floor: float
+    pixels: int
+    reference: str
+    units: str
+    camera: CameraMotion | None = None
+    objects: FlowStats | None = None
+
+    @property
+    def moving(self) -> bool:
+        return math.isfinite(self.dominant_direction)
+
+    @property
+    def description(self) -> str:
+        return motion.describe(self.dominant_direction, reference=self.reference, units=self.units)
+
+    @property
+    def compass(self) -> str:
+        return motion.compass(self.dominant_direction, reference=self.reference, units=self.units)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: undefined numbers become None."""
+
+        def num(v: float) -> float | None:
+            return float(v) if math.isfinite(v) else None
+
+        deg = motion.to_degrees(self.dominant_direction, self.units)
+        return {
+            "dominant_direction_deg": num(float(deg)),
+            "description": self.description,
+            "compass": self.compass,
+            "coherence": num(self.coherence),
+            "spread_deg": num(float(motion.to_degrees(self.spread, self.units))),
+            "speed": num(self.speed_median),
+            "speed_mean": num(self.speed_mean),
+            "speed_p10": num(self.speed_p10),
+            "speed_p90": num(self.speed_p90),
+            "speed_unit": self.speed_unit,
+            "moving_fraction": num(self.moving_fraction),
+            "valid_fraction": num(self.valid_fraction),
+            "noise_floor_px": self.noise_floor,
+            "pixels": self.pixels,
+            "reference": self.reference,
+            "camera": None if self.camera is None else self.camera.to_dict(),
+            "objects": None if self.objects is None else self.objects.to_dict(),
+        }
+
+
+def estimate_noise_floor(flow: FlowField, mask: NDArray[np.bool_] | None = None) -> float:
+    """A displacement length (px) below which flow is indistinguishable from noise.
+
+    The noise σ is estimated robustly from what a 3×3 median filter removes from
+    the flow (motion is piecewise smooth, estimation noise is not). For white
+    Gaussian noise of σ per component the median residual length is 1.0905 σ
+    (measured by simulation: ``tests/test_field.py`` checks it). The floor is 4σ
+    (a still pixel exceeds it with probability e⁻⁸ ≈ 0.03 %), never below
+    ``MIN_NOISE_FLOOR``.
+    """
+    rx = flow.dx - cv2.medianBlur(flow.dx, 3)
+    ry = flow.dy - cv2.medianBlur(flow.dy, 3)
+    r2 = rx[::2, ::2] ** 2 + ry[::2, ::2] ** 2  # every 4th pixel is plenty for a median
+    if mask is not None:
+        r2 = r2[mask[::2, ::2]]
+    if r2.size == 0:
+        return MIN_NOISE_FLOOR
+    sigma = math.sqrt(float(np.median(r2))) / _MEDIAN_RESIDUAL_PER_SIGMA
+    return max(4.0 * sigma, MIN_NOISE_FLOOR)
+
+
+_MEDIAN_RESIDUAL_PER_SIGMA = 1.0905
+
+
+def _fit_camera(
+    dx: NDArray[np.float32],
+    dy: NDArray[np.float32],
+    mask: NDArray[np.bool_],
+    model: str,
+    threshold: float,
+    reference: str,
+    units: str,
+    dt: float | None,
+) -> CameraMotion | None:
+    h, w = dx.shape
+    step = max(1, int(math.sqrt(h * w / 2500)))  # ~2500 samples: plenty for 6–8 parameters
+    ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
+    keep = mask[ys, xs]
+    xs, ys = xs[keep].astype(np.float32), ys[keep].astype(np.float32)
+    if xs.size < 12:
+        return None
+    src = np.stack([xs, ys], 1)
+    dst = src + np.stack(
+        [dx[ys.astype(int), xs.astype(int)], dy[ys.astype(int), xs.astype(int)]], 1
+    )
+    cv2.setRNGSeed(1234)  # RANSAC: the same field gives the same answer
+    if model == "affine":
+        m, inl = cv2.estimateAffine2D(
+            src,
+            dst,
+            method=cv2.RANSAC,
+            ransacReprojThreshold=threshold,
+            maxIters=2000,
+            confidence=0.995,
+        )
+        if m is None:
+            return None
+        m = np.vstack([m, [0.0, 0.0, 1.0]])
+    else:
+        m, inl = cv2.findHomography(
+            src, dst, cv2.RANSAC, threshold, maxIters=2000, confidence=0.995
+        )
+        if m is None:
+            return None
+        m = m / m[2, 2]
+    c = np.array([(w - 1) / 2, (h - 1) / 2, 1.0])
+    pc = m @ c
+    cdx, cdy = pc[0] / pc[2] - c[0], pc[1] / pc[2] - c[1]
+    spd, ang, _ = motion.polar(
+        cdx, cdy, dt=dt, reference=reference, units=units, noise_floor=threshold
+    )
+    rot = float(motion.direction(m[0, 0], m[1, 0], units=units))
+    return CameraMotion(
+        model=model,
+        matrix=m.tolist(),
+        dx=float(cdx),
+        dy=float(cdy),
+        speed=float(spd),
+        direction=float(ang),
+        rotation=rot,
+        scale=float(math.sqrt(abs(np.linalg.det(m[:2, :2])))),
+        inlier_fraction=float(inl.mean()) if inl is not None and inl.size else 0.0,
+    )
+
+
+def _stats(
+    dx: NDArray[np.float32],
+    dy: NDArray[np.float32],
+    sel: NDArray[np.bool_],
+    n_region: int,
+    floor: float,
+    dt: float | None,
+    reference: str,
+    units: str,
+) -> FlowStats:
+    x, y = dx[sel], dy[sel]
+    length = motion.speed(x, y)
+    mov = length > floor
+    mean = circular.mean_direction(x[mov], y[mov], reference=reference, units=units)
+    spd = length[mov] if dt is None else length[mov] / dt
+    if spd.size:
+        p10, p50, p90 = (float(v) for v in np.percentile(spd, [10, 50, 90]))
+        smean = float(spd.mean())
+    else:
+        p10 = p50 = p90 = smean = 0.0
+    return FlowStats(
+        dominant_direction=mean.direction,
+        coherence=mean.coherence if spd.size else math.nan,
+        spread=mean.spread if spd.size else math.nan,
+        speed_median=p50,
+        speed_mean=smean,
+        speed_p10=p10,
+        speed_p90=p90,
+        speed_unit="px/frame" if dt is None else "px/s",
+        moving_fraction=float(mov.mean()) if mov.size else 0.0,
+        valid_fraction=x.size / n_region if n_region else 0.0,
+        noise_floor=floor,
+        pixels=int(x.size),
+        reference=motion._reference(reference).name,
+        units=units,
+    )

@@ -691,7 +691,7 @@ def compass(
         )
     )
     bearing = to_degrees(bearing, units)
-    names = np.array((*_COMPASS16[::16 // points], ""))
+    names = np.array((*_COMPASS16[:: 16 // points], ""))
     finite = np.isfinite(bearing)
     idx = np.where(
         finite, np.round(np.where(finite, bearing, 0) / (360 / points)) % points, points

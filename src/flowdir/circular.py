@@ -1,0 +1,277 @@
+"""Circular statistics of directions, computed on vectors.
+
+A magnitude-weighted circular mean of directions is the direction of the vector
+sum, so everything here sums components and lets :mod:`flowdir.motion` turn the
+result into an angle. That keeps wrap-around right by construction: the mean of
+179° and −179° is 180°, because (cos 179° + cos −179°, sin 179° + sin −179°)
+points left.
+
+References
+----------
+K. V. Mardia and P. E. Jupp, *Directional Statistics*, Wiley 2000: mean
+resultant length (§2.3.1), circular standard deviation sqrt(−2 ln R) (§2.3.2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import motion
+from .motion import FlowdirError
+
+__all__ = ["CircularMean", "Histogram", "histogram", "mean_angle", "mean_direction", "smooth"]
+
+Weights = Literal["magnitude", "count"]
+
+
+@dataclass(frozen=True)
+class CircularMean:
+    """A weighted circular mean.
+
+    Attributes
+    ----------
+    direction : float
+        Mean direction under ``reference`` in ``units``; NaN when nothing moves or
+        the vectors cancel exactly.
+    coherence : float
+        Mean resultant length R in [0, 1]: 1 when every vector points the same
+        way, near 0 when directions are spread evenly.
+    spread : float
+        Circular standard deviation sqrt(−2 ln R), in ``units`` (inf when R = 0).
+    weight : float
+        Sum of the weights (pixels for "count", pixels × px for "magnitude").
+    count : int
+        Number of vectors that took part.
+    """
+
+    direction: float
+    coherence: float
+    spread: float
+    weight: float
+    count: int
+    reference: str
+    units: str
+
+
+def _weights(dx: NDArray, dy: NDArray, weights: Any) -> tuple[NDArray, NDArray, NDArray | None]:
+    """Components to sum and their weights' total: (wx, wy, w) with w None for 'magnitude'."""
+    if isinstance(weights, str):
+        weights = motion._choice("weights", weights, ("magnitude", "count"))
+        if weights == "magnitude":  # w·û = d itself
+            return dx, dy, None
+        mag = np.hypot(dx, dy)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return dx / mag, dy / mag, np.ones_like(mag)
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != dx.shape:
+        w = np.broadcast_to(w, dx.shape)
+    if (~np.isfinite(w) | (w < 0)).any():
+        raise FlowdirError("weights must be finite and ≥ 0")
+    mag = np.hypot(dx, dy)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return w * dx / mag, w * dy / mag, w
+
+
+def mean_direction(
+    dx: ArrayLike,
+    dy: ArrayLike,
+    *,
+    weights: Weights | ArrayLike = "magnitude",
+    mask: ArrayLike | None = None,
+    noise_floor: float = 0.0,
+    reference: str = "right-ccw",
+    y_axis: motion.YAxis = "down",
+    units: motion.Units = "deg",
+) -> CircularMean:
+    """Weighted circular mean of the directions of displacements.
+
+    Parameters
+    ----------
+    dx, dy : array_like
+        Displacements in pixels (``dy`` down on screen unless ``y_axis="up"``).
+    weights : {"magnitude", "count"} or array_like
+        "magnitude" weights each direction by its length (the mean is then the
+        direction of the summed displacement), "count" weights all alike, an
+        array gives each vector's weight.
+    mask : array_like of bool, optional
+        Only these vectors take part.
+    noise_floor : float
+        Vectors no longer than this (px) do not take part (they have no direction).
+    reference, y_axis, units
+        As in :func:`flowdir.motion.polar`.
+
+    Returns
+    -------
+    CircularMean
+
+    Examples
+    --------
+    >>> m = mean_direction([-1, -1], [-0.017455, 0.017455])  # 179° and −179°, y down
+    >>> round(m.direction, 3), round(m.coherence, 4)
+    (180.0, 0.9998)
+    """
+    dx = np.asarray(dx, dtype=np.float64).ravel()
+    dy = np.asarray(dy, dtype=np.float64).ravel()
+    if dx.shape != dy.shape:
+        raise FlowdirError(f"dx and dy must have one shape; got {dx.shape} and {dy.shape}")
+    keep = np.hypot(dx, dy) > motion._check_floor(noise_floor)
+    if mask is not None:
+        m = np.asarray(mask, dtype=bool).ravel()
+        if m.shape != dx.shape:
+            raise FlowdirError(f"mask must have the vectors' shape {dx.shape}; got {m.shape}")
+        keep &= m
+    w_all = weights if isinstance(weights, str) else np.asarray(weights, float).ravel()
+    if not isinstance(w_all, str):
+        w_all = np.broadcast_to(w_all, dx.shape)[keep]
+    wx, wy, w = _weights(dx[keep], dy[keep], w_all)
+    sx, sy = float(wx.sum()), float(wy.sum())
+    total = float(np.hypot(dx[keep], dy[keep]).sum() if w is None else w.sum())
+    return _summary(sx, sy, total, int(keep.sum()), reference, y_axis, units)
+
+
+def _summary(
+    sx: float, sy: float, total: float, count: int, reference: str, y_axis: str, units: str
+) -> CircularMean:
+    r = math.hypot(sx, sy) / total if total > 0 else 0.0
+    r = min(r, 1.0)  # rounding can push a perfect alignment a hair above 1
+    if r <= 1e-12:  # the vectors cancel (to rounding): no mean direction
+        r, direction, spread = 0.0, math.nan, math.inf
+    else:
+        direction = float(motion.direction(sx, sy, reference=reference, y_axis=y_axis, units=units))
+        spread = math.sqrt(-2.0 * math.log(r))
+        if units == "deg":
+            spread = float(motion.to_degrees(spread, "rad"))
+    return CircularMean(
+        direction, r, spread, total, count, motion._reference(reference).name, units
+    )
+
+
+def mean_angle(
+    angles: ArrayLike,
+    *,
+    weights: ArrayLike | None = None,
+    reference: str = "right-ccw",
+    units: motion.Units = "deg",
+) -> CircularMean:
+    """Weighted circular mean of angles (e.g. a direction over time). NaNs are skipped.
+
+    Examples
+    --------
+    >>> round(mean_angle([170, -170, 180]).direction, 6)
+    180.0
+    """
+    a = np.asarray(angles, dtype=np.float64).ravel()
+    w = (
+        np.ones_like(a)
+        if weights is None
+        else np.broadcast_to(np.asarray(weights, float).ravel(), a.shape)
+    )
+    keep = np.isfinite(a) & np.isfinite(w) & (w > 0)
+    ux, uy = motion.unit_vector(a[keep], reference=reference, units=units)
+    wk = w[keep]
+    sx, sy = float(np.sum(wk * ux)), float(np.sum(wk * uy))
+    return _summary(sx, sy, float(wk.sum()), int(keep.sum()), reference, "down", units)
+
+
+def smooth(
+    angles: ArrayLike,
+    window: int,
+    *,
+    weights: ArrayLike | None = None,
+    reference: str = "right-ccw",
+    units: motion.Units = "deg",
+) -> NDArray[np.float64]:
+    """Centred moving circular mean of a series of angles over ``window`` samples.
+
+    Averages unit vectors, so a series that crosses ±180° stays smooth instead of
+    jumping through 0°. NaN samples (no motion) are skipped; a window with no
+    defined sample gives NaN.
+    """
+    if not isinstance(window, int) or window < 1:
+        raise FlowdirError(f"window must be a whole number ≥ 1 of samples; got {window!r}")
+    a = np.asarray(angles, dtype=np.float64).ravel()
+    w = np.ones_like(a) if weights is None else np.asarray(weights, float).ravel().copy()
+    ok = np.isfinite(a) & np.isfinite(w)
+    w = np.where(ok, w, 0.0)
+    ux, uy = motion.unit_vector(np.where(ok, a, 0.0), reference=reference, units=units)
+    kernel = np.ones(window)
+    sx = np.convolve(w * ux, kernel, mode="same")
+    sy = np.convolve(w * uy, kernel, mode="same")
+    sw = np.convolve(w, kernel, mode="same")
+    out = np.asarray(motion.direction(sx, sy, reference=reference, units=units), dtype=float)
+    out[(sw <= 0) | (np.hypot(sx, sy) <= 1e-12 * np.maximum(sw, 1e-300))] = np.nan
+    return out
+
+
+@dataclass(frozen=True)
+class Histogram:
+    """Direction histogram: bin ``k`` is centred on ``centers[k]`` (reference, units)."""
+
+    centers: NDArray[np.float64]
+    values: NDArray[np.float64]
+    width: float
+    weights: str
+    reference: str
+    units: str
+
+    @property
+    def fractions(self) -> NDArray[np.float64]:
+        total = self.values.sum()
+        return self.values / total if total > 0 else np.zeros_like(self.values)
+
+
+def histogram(
+    dx: ArrayLike,
+    dy: ArrayLike,
+    *,
+    bins: int = 16,
+    weights: Weights = "magnitude",
+    mask: ArrayLike | None = None,
+    noise_floor: float = 0.0,
+    reference: str = "right-ccw",
+    y_axis: motion.YAxis = "down",
+    units: motion.Units = "deg",
+) -> Histogram:
+    """Histogram of directions, bins centred on 0°, 360°/bins, … (HOOF-style).
+
+    Parameters
+    ----------
+    bins : int
+        Number of equal sectors; the first is centred on the reference's 0°.
+    weights : {"magnitude", "count"}
+        Sum of lengths (px) or number of vectors per sector.
+
+    References
+    ----------
+    R. Chaudhry et al., "Histograms of oriented optical flow and Binet-Cauchy kernels on
+    nonlinear dynamical systems for the recognition of human actions", CVPR 2009.
+    """
+    if not isinstance(bins, int) or bins < 1:
+        raise FlowdirError(f"bins must be a whole number ≥ 1; got {bins!r}")
+    weights = motion._choice("weights", weights, ("magnitude", "count"))
+    spd, ang, mov = motion.polar(
+        np.asarray(dx).ravel(),
+        np.asarray(dy).ravel(),
+        reference=reference,
+        y_axis=y_axis,
+        angle_range="unsigned",
+        units="deg",
+        noise_floor=noise_floor,
+    )
+    keep = np.asarray(mov, bool)
+    if mask is not None:
+        keep &= np.asarray(mask, bool).ravel()
+    width = 360.0 / bins
+    idx = np.floor((ang[keep] + width / 2) / width).astype(np.int64) % bins
+    w = spd[keep].astype(np.float64) if weights == "magnitude" else None
+    values = np.bincount(idx, weights=w, minlength=bins).astype(np.float64)
+    centers = np.arange(bins) * width
+    centers = np.where(centers > 180, centers - 360, centers)  # signed, like directions
+    if units == "rad":
+        centers, width = motion.to_radians(centers, "deg"), float(motion.to_radians(width, "deg"))
+    return Histogram(centers, values, width, weights, motion._reference(reference).name, units)
