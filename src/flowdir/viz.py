@@ -1,0 +1,305 @@
+"""Pictures of flow: Middlebury colour coding with its legend, arrows, rose plots.
+
+Images are RGB ``uint8`` arrays (H, W, 3); ``save_png`` writes them. Every angle
+comes from :mod:`flowdir.motion`; the pictures write the reference they use.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from . import circular, motion
+from .field import FlowField, FlowStats
+from .motion import FlowdirError
+
+__all__ = [
+    "arrows",
+    "color_legend",
+    "flow_to_color",
+    "flow_with_legend",
+    "rose",
+    "save_png",
+]
+
+RGB = NDArray[np.uint8]
+
+
+def _color_wheel() -> NDArray[np.float64]:
+    """The 55-colour wheel of Baker et al.: red → yellow → green → cyan → blue → magenta."""
+    segments = (
+        (15, (255, 0, 0), (255, 255, 0)),
+        (6, (255, 255, 0), (0, 255, 0)),
+        (4, (0, 255, 0), (0, 255, 255)),
+        (11, (0, 255, 255), (0, 0, 255)),
+        (13, (0, 0, 255), (255, 0, 255)),
+        (6, (255, 0, 255), (255, 0, 0)),
+    )
+    rows = []
+    for n, start, end in segments:
+        i = np.arange(n)[:, None]
+        # the reference code floors 255·i/n for the rising or falling channel
+        ramp = np.floor(255 * i / n)
+        s, e = np.array(start, float), np.array(end, float)
+        rows.append(np.where(e > s, s + ramp, np.where(e < s, s - ramp, s)))
+    return np.vstack(rows)
+
+
+_WHEEL = _color_wheel()
+
+
+def flow_to_color(
+    dx: NDArray, dy: NDArray, *, max_flow: float | None = None, valid: NDArray | None = None
+) -> RGB:
+    """Middlebury colour coding: hue = direction, saturation = speed / ``max_flow``.
+
+    Parameters
+    ----------
+    dx, dy : ndarray (H, W)
+        Displacement in pixels, image axes (y down).
+    max_flow : float, optional
+        Length (px) that reaches full saturation; default the largest length.
+    valid : ndarray of bool, optional
+        Pixels outside it are drawn black.
+
+    Returns
+    -------
+    ndarray (H, W, 3) uint8, RGB. Right is red, down yellow-orange, left cyan,
+    up blue-violet; still pixels white.
+
+    References
+    ----------
+    S. Baker, D. Scharstein, J. P. Lewis, S. Roth, M. J. Black, R. Szeliski,
+    "A Database and Evaluation Methodology for Optical Flow", IJCV 2011
+    (the colour coding of its ``flowToColor``/``computeColor``).
+    """
+    dx = np.asarray(dx, np.float64)
+    dy = np.asarray(dy, np.float64)
+    mag = np.hypot(dx, dy)
+    top = float(mag.max()) if max_flow is None else float(max_flow)
+    rad = mag / top if top > 0 else np.zeros_like(mag)
+    # the reference code takes atan2(−v, −u)/π: the direction of (−u, −v) measured
+    # clockwise from right in image axes, i.e. reference right-cw of the negated flow
+    a = np.nan_to_num(motion.direction(-dx, -dy, reference="right-cw", units="rad")) / math.pi
+    ncols = len(_WHEEL)
+    fk = (a + 1) / 2 * (ncols - 1)
+    k0 = np.floor(fk).astype(int)
+    k1 = (k0 + 1) % ncols
+    f = (fk - k0)[..., None]
+    col = ((1 - f) * _WHEEL[k0] + f * _WHEEL[k1]) / 255.0
+    r = rad[..., None]
+    col = np.where(r <= 1, 1 - r * (1 - col), col * 0.75)  # out of range: darker
+    out = np.floor(255 * col).astype(np.uint8)
+    if valid is not None:
+        out[~np.asarray(valid, bool)] = 0
+    return out
+
+
+def color_legend(size: int = 151, *, reference: str = "right-ccw") -> RGB:
+    """The colour wheel as a legend: the colour a displacement towards each point gets.
+
+    The 0° and +90° directions of ``reference`` are marked on it.
+    """
+    c = (size - 1) / 2
+    ys, xs = np.mgrid[0:size, 0:size].astype(np.float64)
+    dx, dy = (xs - c) / c, (ys - c) / c
+    img = flow_to_color(dx, dy, max_flow=1.0)
+    img[np.hypot(dx, dy) > 1] = 255
+    font, fs = cv2.FONT_HERSHEY_SIMPLEX, max(0.3, size / 300)
+    for deg, label in ((0, "0"), (90, "+90")):
+        ux, uy = motion.unit_vector(deg, reference=reference)
+        p = (int(round(c + 0.55 * c * ux)), int(round(c + 0.55 * c * uy)))
+        cv2.arrowedLine(img, (int(c), int(c)), p, (0, 0, 0), 1, cv2.LINE_AA, tipLength=0.2)
+        (tw, th), _ = cv2.getTextSize(label, font, fs, 1)
+        t = (int(round(c + 0.75 * c * ux - tw / 2)), int(round(c + 0.75 * c * uy + th / 2)))
+        cv2.putText(img, label, t, font, fs, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.circle(img, (int(c), int(c)), int(c), (90, 90, 90), 1, cv2.LINE_AA)
+    return img
+
+
+def _caption(img: RGB, lines: list[str]) -> RGB:
+    """``img`` with a white band of text below it, wrapped to the image width.
+
+    OpenCV's fonts have no degree sign, so "°" is written "deg".
+    """
+    import textwrap
+
+    w = img.shape[1]
+    font, size = cv2.FONT_HERSHEY_SIMPLEX, 0.4
+    sample = "the quick brown fox jumps over 0123456789, (x) = y; "
+    char_w = cv2.getTextSize(sample, font, size, 1)[0][0] / len(sample)
+    wrapped = [
+        part
+        for line in lines
+        for part in textwrap.wrap(line.replace("°", " deg"), max(20, int((w - 12) / char_w)))
+    ]
+    band = np.full((15 * len(wrapped) + 8, w, 3), 255, np.uint8)
+    for i, line in enumerate(wrapped):
+        cv2.putText(band, line, (6, 15 + 15 * i), font, size, (20, 20, 20), 1, cv2.LINE_AA)
+    return np.vstack([img, band])
+
+
+def _axes_line(reference: str) -> str:
+    ref = motion.REFERENCES[reference]
+    return f"x right, y down (image axes); angles {reference}: {ref.label}"
+
+
+def flow_with_legend(
+    flow: FlowField, *, reference: str = "right-ccw", max_flow: float | None = None
+) -> RGB:
+    """Colour-coded flow with its legend wheel in the corner and the conventions written."""
+    img = flow_to_color(flow.dx, flow.dy, max_flow=max_flow, valid=flow.valid)
+    h, w = img.shape[:2]
+    size = max(61, min(151, min(h, w) // 3) | 1)
+    legend = color_legend(size, reference=reference)
+    img[4 : 4 + size, w - size - 4 : w - 4] = legend
+    top = float(np.hypot(flow.dx, flow.dy).max()) if max_flow is None else max_flow
+    return _caption(
+        img,
+        [f"colour = direction, saturation = length (full at {top:.3g} px)", _axes_line(reference)],
+    )
+
+
+def arrows(
+    frame: NDArray,
+    flow: FlowField,
+    *,
+    step: int | None = None,
+    scale: float | None = None,
+    noise_floor: float | None = None,
+    reference: str = "right-ccw",
+) -> RGB:
+    """Arrows of the flow over the first frame.
+
+    Parameters
+    ----------
+    frame : ndarray
+        The first frame (gray, RGB, any dtype that converts to uint8).
+    step : int, optional
+        Grid spacing in px; default about 32 arrows across the short side.
+    scale : float, optional
+        Arrow length per px of displacement; default so that the 95th percentile
+        of moving lengths draws 0.9 grid steps long (motion stays visible
+        even when it is sub-pixel). The caption says the scale.
+    noise_floor : float, optional
+        Shorter displacements get no arrow (default: the field's noise floor).
+    """
+    img = _rgb(frame)
+    if img.shape[:2] != flow.shape:
+        raise FlowdirError(
+            f"frame is {img.shape[1]}×{img.shape[0]} but the flow is "
+            f"{flow.shape[1]}×{flow.shape[0]}"
+        )
+    h, w = flow.shape
+    step = step or max(12, min(h, w) // 20)
+    floor = flow.noise_floor() if noise_floor is None else noise_floor
+    ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
+    u, v = flow.dx[ys, xs], flow.dy[ys, xs]
+    length = np.hypot(u, v)
+    keep = length > floor
+    if flow.valid is not None:
+        keep &= flow.valid[ys, xs]
+    if scale is None:
+        p95 = float(np.percentile(length[keep], 95)) if keep.any() else 1.0
+        scale = 0.9 * step / p95 if p95 > 0 else 1.0
+    colors = flow_to_color(
+        u[keep], v[keep], max_flow=float(length[keep].max()) if keep.any() else 1.0
+    )
+    img = (img.astype(np.float32) * 0.75 + 64).astype(np.uint8)  # fade so arrows stand out
+    for x, y, a, b, c in zip(xs[keep], ys[keep], u[keep], v[keep], colors, strict=True):
+        end = (int(round(x + scale * a)), int(round(y + scale * b)))
+        color = tuple(int(t) * 3 // 4 for t in c)  # a touch darker than the wheel
+        cv2.arrowedLine(img, (int(x), int(y)), end, (0, 0, 0), 2, cv2.LINE_AA, tipLength=0.3)
+        cv2.arrowedLine(img, (int(x), int(y)), end, color, 1, cv2.LINE_AA, tipLength=0.3)
+    return _caption(
+        img,
+        [
+            f"arrows: every {step} px, drawn {scale:.3g}x the displacement; "
+            f"still below {floor:.3g} px",
+            _axes_line(reference),
+        ],
+    )
+
+
+def _rgb(frame: NDArray) -> RGB:
+    a = np.asarray(frame)
+    if a.dtype != np.uint8:
+        a = a.astype(np.float64)
+        hi = 65535.0 if a.max() > 255 else (1.0 if a.max() <= 1.0 else 255.0)
+        a = np.clip(a / hi * 255.0, 0, 255).astype(np.uint8)
+    if a.ndim == 2:
+        a = np.repeat(a[..., None], 3, axis=2)
+    elif a.ndim == 3 and a.shape[2] == 4:
+        a = a[..., :3]
+    return np.ascontiguousarray(a)
+
+
+_ZERO_LOCATION = {"right": "E", "up": "N", "left": "W", "down": "S"}
+
+
+def rose(
+    hist: circular.Histogram,
+    *,
+    stats: FlowStats | None = None,
+    path: str | Path | None = None,
+    title: str = "direction histogram",
+) -> Any:
+    """Polar histogram of directions drawn in its reference, dominant direction marked.
+
+    The plot's 0° and turn follow the histogram's reference, so the picture shows
+    directions as they appear on screen. Returns the matplotlib figure; with
+    ``path`` it is also saved as PNG.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    ref = motion.REFERENCES[hist.reference]
+    theta = motion.to_radians(hist.centers, hist.units)
+    width = float(motion.to_radians(hist.width, hist.units))
+    fig = plt.figure(figsize=(5.2, 5.6))
+    ax = fig.add_subplot(projection="polar")
+    ax.set_theta_zero_location(_ZERO_LOCATION[ref.zero])
+    ax.set_theta_direction(1 if ref.turn == "ccw" else -1)
+    ax.bar(
+        theta, hist.fractions, width=width * 0.95, color="tab:blue", alpha=0.7, edgecolor="white"
+    )
+    if stats is not None and stats.moving:
+        d = float(motion.to_radians(stats.dominant_direction, stats.units))
+        top = float(hist.fractions.max()) or 1.0
+        ax.annotate(
+            "",
+            xy=(d, top),
+            xytext=(0, 0),
+            arrowprops={"arrowstyle": "-|>", "color": "tab:red", "lw": 2.5},
+        )
+        deg = float(motion.to_degrees(stats.dominant_direction, stats.units))
+        ax.set_xlabel(
+            f"dominant {deg:.1f}° ({stats.compass}), coherence {stats.coherence:.2f}",
+            color="tab:red",
+        )
+    ax.set_yticklabels([])
+    weight = "length-weighted" if hist.weights == "magnitude" else "pixel count"
+    ax.set_title(
+        f"{title} ({weight})\n{hist.reference}: {ref.label} (image y axis down)", fontsize=9
+    )
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+    return fig
+
+
+def save_png(path: str | Path, image: RGB) -> Path:
+    """Write an RGB image as PNG; the error names the file when it cannot be written."""
+    p = Path(path)
+    ok = cv2.imwrite(str(p), cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise FlowdirError(f"{p}: cannot write the image (does the folder exist?)")
+    return p
