@@ -34,11 +34,13 @@ __all__ = [
     "FlowdirError",
     "Motion",
     "Reference",
+    "angle_difference",
     "compass",
     "compute",
     "convert",
     "describe",
     "direction",
+    "metres_per_pixel",
     "polar",
     "resolve_dt",
     "speed",
@@ -638,6 +640,37 @@ def convert(
     if _choice("units", units, UNITS) == "rad":
         deg = np.radians(deg)
     return np.asarray(deg)[()]
+
+
+def angle_difference(a: ArrayLike, b: ArrayLike, *, units: Units = "deg") -> Any:
+    """Signed smallest turn from ``b`` to ``a``, in (−180°, 180°] (or radians).
+
+    Both angles must be in the same reference; the sign follows its turn.
+
+    Examples
+    --------
+    >>> float(angle_difference(-170, 170)), float(angle_difference(10, 350))
+    (20.0, 20.0)
+    """
+    half = 180.0 if _choice("units", units, UNITS) == "deg" else math.pi
+    d = np.mod(np.asarray(a, dtype=float) - np.asarray(b, dtype=float) + half, 2 * half) - half
+    return np.where(d == -half, half, d)[()]
+
+
+def metres_per_pixel(p0: tuple[float, float], p1: tuple[float, float], distance_m: float) -> float:
+    """Scale from a two-point calibration: two pixels ``distance_m`` metres apart.
+
+    Examples
+    --------
+    >>> metres_per_pixel((0, 0), (300, 400), 10.0)
+    0.02
+    """
+    px = math.hypot(p1[0] - p0[0], p1[1] - p0[1])
+    if not (px > 0 and math.isfinite(px)):
+        raise FlowdirError("calibration points must be two different pixels")
+    if not (distance_m > 0 and math.isfinite(distance_m)):
+        raise FlowdirError(f"calibration distance must be > 0 metres; got {distance_m!r}")
+    return distance_m / px
 
 
 def unit_vector(
