@@ -24,7 +24,15 @@ from numpy.typing import ArrayLike, NDArray
 from . import motion
 from .motion import FlowdirError
 
-__all__ = ["CircularMean", "Histogram", "histogram", "mean_angle", "mean_direction", "smooth"]
+__all__ = [
+    "CircularMean",
+    "Histogram",
+    "from_sums",
+    "histogram",
+    "mean_angle",
+    "mean_direction",
+    "smooth",
+]
 
 Weights = Literal["magnitude", "count"]
 
@@ -132,6 +140,25 @@ def mean_direction(
     sx, sy = float(wx.sum()), float(wy.sum())
     total = float(np.hypot(dx[keep], dy[keep]).sum() if w is None else w.sum())
     return _summary(sx, sy, total, int(keep.sum()), reference, y_axis, units)
+
+
+def from_sums(
+    sx: float,
+    sy: float,
+    total: float,
+    count: int,
+    *,
+    reference: str = "right-ccw",
+    y_axis: motion.YAxis = "down",
+    units: motion.Units = "deg",
+) -> CircularMean:
+    """The circular mean from summed weighted unit vectors ``(sx, sy)`` and summed weights.
+
+    For magnitude weights ``(sx, sy)`` is simply the summed displacement and
+    ``total`` the summed lengths, which lets a caller that already has those skip
+    every per-vector step here.
+    """
+    return _summary(sx, sy, total, count, reference, y_axis, units)
 
 
 def _summary(

@@ -8,6 +8,7 @@ Every angle is computed by :mod:`flowdir.motion`; circular means by
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
@@ -63,8 +64,8 @@ class FlowField:
     params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.dx = np.asarray(self.dx, dtype=np.float32)
-        self.dy = np.asarray(self.dy, dtype=np.float32)
+        self.dx = np.ascontiguousarray(self.dx, dtype=np.float32)
+        self.dy = np.ascontiguousarray(self.dy, dtype=np.float32)
         if self.dx.ndim != 2 or self.dx.shape != self.dy.shape:
             raise FlowdirError(
                 f"dx and dy must be 2-D arrays of one shape; got {self.dx.shape}, {self.dy.shape}"
@@ -126,11 +127,20 @@ class FlowField:
             noise_floor=noise_floor,
         )
 
-    def _selection(self, region: Region | None, use_valid: bool) -> tuple[NDArray, int]:
-        sel = np.ones(self.shape, bool) if region is None else region.mask(self.shape)
-        n_region = int(sel.sum())
+    def _selection(
+        self, region: Region | None, use_valid: bool, sample: int = 1
+    ) -> tuple[NDArray[np.bool_] | None, int]:
+        """Pixels to use on the ``sample`` grid (None: all) and how many the region holds."""
+        k = sample
+        if region is None:
+            sel = None
+            n_region = self.dx[::k, ::k].size
+        else:
+            sel = _region_mask(region, self.shape)[::k, ::k]
+            n_region = int(sel.sum())
         if use_valid and self.valid is not None:
-            sel &= self.valid
+            valid = self.valid[::k, ::k]
+            sel = valid if sel is None else sel & valid
         return sel, n_region
 
     def noise_floor(self, region: Region | None = None, use_valid: bool = True) -> float:
@@ -146,6 +156,7 @@ class FlowField:
         noise_floor: float | None = None,
         use_valid: bool = True,
         camera: CameraModel | None = None,
+        sample: int = 1,
     ) -> FlowStats:
         """Dominant direction, coherence, speed and moving fraction of the field.
 
@@ -163,28 +174,33 @@ class FlowField:
         camera : {"affine", "homography"}, optional
             Also fit the global (camera) motion with RANSAC and report the
             residual object motion apart from it (``.camera``, ``.objects``).
+        sample : int
+            Use every ``sample``-th pixel in each direction: medians and means of
+            tens of thousands of pixels are as good as of millions, and cheaper.
 
         Returns
         -------
         FlowStats
         """
-        sel, n_region = self._selection(region, use_valid)
+        k = int(sample)
+        if k < 1:
+            raise FlowdirError(f"sample must be a whole number ≥ 1; got {sample!r}")
+        dx, dy = (self.dx, self.dy) if k == 1 else (self.dx[::k, ::k], self.dy[::k, ::k])
+        sel, n_region = self._selection(region, use_valid, k)
         floor = (
-            estimate_noise_floor(self, sel)
-            if noise_floor is None
-            else (motion._check_floor(noise_floor))
+            _noise_floor(dx, dy, sel) if noise_floor is None else motion._check_floor(noise_floor)
         )
-        out = _stats(self.dx, self.dy, sel, n_region, floor, self.dt, reference, units)
+        out = _stats(dx, dy, sel, n_region, floor, self.dt, reference, units)
         if camera is None:
             return out
         model = motion._choice("camera", camera, ("affine", "homography"))
-        cam = _fit_camera(self.dx, self.dy, sel, model, max(floor, 0.1), reference, units, self.dt)
+        cam = _fit_camera(
+            dx, dy, sel, model, max(floor, 0.1), reference, units, self.dt, k, self.shape
+        )
         if cam is None:
             return FlowStats(**{**out.__dict__, "camera": None, "objects": None})
-        cx, cy = cam.flow(self.shape)
-        objects = _stats(
-            self.dx - cx, self.dy - cy, sel, n_region, floor, self.dt, reference, units
-        )
+        cx, cy = cam.flow(dx.shape, step=k)
+        objects = _stats(dx - cx, dy - cy, sel, n_region, floor, self.dt, reference, units)
         return FlowStats(**{**out.__dict__, "camera": cam, "objects": objects})
 
     def grid_statistics(
@@ -210,8 +226,8 @@ class FlowField:
         sel, _ = self._selection(region, use_valid)
         floor = estimate_noise_floor(self, sel) if noise_floor is None else noise_floor
         return circular.histogram(
-            self.dx[sel],
-            self.dy[sel],
+            self.dx if sel is None else self.dx[sel],
+            self.dy if sel is None else self.dy[sel],
             bins=bins,
             weights=weights,
             noise_floor=floor,
@@ -391,10 +407,14 @@ class CameraMotion:
     scale: float
     inlier_fraction: float
 
-    def flow(self, shape: tuple[int, int]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        """The displacement the global motion alone gives every pixel of ``shape``."""
-        h, w = shape
-        xs, ys = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    def flow(
+        self, shape: tuple[int, int], step: int = 1
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """The displacement the global motion alone gives each pixel of a ``shape`` grid.
+
+        With ``step`` k the grid samples every k-th pixel: cell (i, j) is pixel (k·j, k·i).
+        """
+        xs, ys = _grid(shape, step)
         m = np.asarray(self.matrix)
         px = m[0, 0] * xs + m[0, 1] * ys + m[0, 2]
         py = m[1, 0] * xs + m[1, 1] * ys + m[1, 2]
@@ -507,8 +527,13 @@ def estimate_noise_floor(flow: FlowField, mask: NDArray[np.bool_] | None = None)
     (a still pixel exceeds it with probability e⁻⁸ ≈ 0.03 %), never below
     ``MIN_NOISE_FLOOR``.
     """
-    rx = flow.dx - cv2.medianBlur(flow.dx, 3)
-    ry = flow.dy - cv2.medianBlur(flow.dy, 3)
+    return _noise_floor(flow.dx, flow.dy, mask)
+
+
+def _noise_floor(dx: NDArray, dy: NDArray, mask: NDArray[np.bool_] | None) -> float:
+    dx, dy = np.ascontiguousarray(dx), np.ascontiguousarray(dy)
+    rx = dx - cv2.medianBlur(dx, 3)
+    ry = dy - cv2.medianBlur(dy, 3)
     r2 = rx[::2, ::2] ** 2 + ry[::2, ::2] ** 2  # every 4th pixel is plenty for a median
     if mask is not None:
         r2 = r2[mask[::2, ::2]]
@@ -524,24 +549,25 @@ _MEDIAN_RESIDUAL_PER_SIGMA = 1.0905
 def _fit_camera(
     dx: NDArray[np.float32],
     dy: NDArray[np.float32],
-    mask: NDArray[np.bool_],
+    mask: NDArray[np.bool_] | None,
     model: str,
     threshold: float,
     reference: str,
     units: str,
     dt: float | None,
+    pixel_step: int,
+    full_shape: tuple[int, int],
 ) -> CameraMotion | None:
+    """RANSAC fit of the global motion; (dx, dy) sample every ``pixel_step``-th pixel."""
     h, w = dx.shape
-    step = max(1, int(math.sqrt(h * w / 2500)))  # ~2500 samples: plenty for 6–8 parameters
+    step = max(1, int(math.sqrt(h * w / 1500)))  # ~1500 samples: plenty for 6–8 parameters
     ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
-    keep = mask[ys, xs]
-    xs, ys = xs[keep].astype(np.float32), ys[keep].astype(np.float32)
+    keep = np.ones(ys.shape, bool) if mask is None else mask[ys, xs]
+    ys, xs = ys[keep], xs[keep]
     if xs.size < 12:
         return None
-    src = np.stack([xs, ys], 1)
-    dst = src + np.stack(
-        [dx[ys.astype(int), xs.astype(int)], dy[ys.astype(int), xs.astype(int)]], 1
-    )
+    src = np.stack([xs, ys], 1).astype(np.float32) * pixel_step
+    dst = src + np.stack([dx[ys, xs], dy[ys, xs]], 1)
     cv2.setRNGSeed(1234)  # RANSAC: the same field gives the same answer
     if model == "affine":
         m, inl = cv2.estimateAffine2D(
@@ -562,7 +588,8 @@ def _fit_camera(
         if m is None:
             return None
         m = m / m[2, 2]
-    c = np.array([(w - 1) / 2, (h - 1) / 2, 1.0])
+    fh, fw = full_shape
+    c = np.array([(fw - 1) / 2, (fh - 1) / 2, 1.0])
     pc = m @ c
     cdx, cdy = pc[0] / pc[2] - c[0], pc[1] / pc[2] - c[1]
     spd, ang, _ = motion.polar(
@@ -582,36 +609,60 @@ def _fit_camera(
     )
 
 
+@functools.lru_cache(maxsize=16)
+def _grid(shape: tuple[int, int], step: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    h, w = shape
+    xs, ys = np.meshgrid(
+        np.arange(w, dtype=np.float64) * step, np.arange(h, dtype=np.float64) * step
+    )
+    xs.flags.writeable = ys.flags.writeable = False
+    return xs, ys
+
+
+@functools.lru_cache(maxsize=64)
+def _region_mask(region: Region, shape: tuple[int, int]) -> NDArray[np.bool_]:
+    m = region.mask(shape)
+    m.flags.writeable = False
+    return m
+
+
 def _stats(
     dx: NDArray[np.float32],
     dy: NDArray[np.float32],
-    sel: NDArray[np.bool_],
+    sel: NDArray[np.bool_] | None,
     n_region: int,
     floor: float,
     dt: float | None,
     reference: str,
     units: str,
 ) -> FlowStats:
-    x, y = dx[sel], dy[sel]
-    length = motion.speed(x, y)
+    # the magnitude-weighted mean direction is that of the summed displacement, so
+    # the per-pixel work is one hypot, one comparison and a few sums
+    x, y = (dx.ravel(), dy.ravel()) if sel is None else (dx[sel], dy[sel])
+    length = np.hypot(x, y)
     mov = length > floor
-    mean = circular.mean_direction(x[mov], y[mov], reference=reference, units=units)
-    spd = length[mov] if dt is None else length[mov] / dt
-    if spd.size:
-        p10, p50, p90 = (float(v) for v in np.percentile(spd, [10, 50, 90]))
-        smean = float(spd.mean())
+    lm = length[mov]
+    sx = float(x[mov].sum(dtype=np.float64))
+    sy = float(y[mov].sum(dtype=np.float64))
+    total = float(lm.sum(dtype=np.float64))
+    mean = circular.from_sums(sx, sy, total, int(lm.size), reference=reference, units=units)
+    if lm.size:
+        p10, p50, p90 = (float(v) for v in np.percentile(lm, [10, 50, 90]))
+        smean = total / lm.size
+        if dt is not None:
+            p10, p50, p90, smean = p10 / dt, p50 / dt, p90 / dt, smean / dt
     else:
         p10 = p50 = p90 = smean = 0.0
     return FlowStats(
         dominant_direction=mean.direction,
-        coherence=mean.coherence if spd.size else math.nan,
-        spread=mean.spread if spd.size else math.nan,
+        coherence=mean.coherence if lm.size else math.nan,
+        spread=mean.spread if lm.size else math.nan,
         speed_median=p50,
         speed_mean=smean,
         speed_p10=p10,
         speed_p90=p90,
         speed_unit="px/frame" if dt is None else "px/s",
-        moving_fraction=float(mov.mean()) if mov.size else 0.0,
+        moving_fraction=float(lm.size / x.size) if x.size else 0.0,
         valid_fraction=x.size / n_region if n_region else 0.0,
         noise_floor=floor,
         pixels=int(x.size),

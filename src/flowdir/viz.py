@@ -19,12 +19,14 @@ from .field import FlowField, FlowStats
 from .motion import FlowdirError
 
 __all__ = [
+    "annotate_frame",
     "arrows",
     "color_legend",
     "flow_to_color",
     "flow_with_legend",
     "rose",
     "save_png",
+    "timeline",
 ]
 
 RGB = NDArray[np.uint8]
@@ -165,6 +167,29 @@ def flow_with_legend(
     )
 
 
+def _draw_arrows(img: RGB, flow: FlowField, step: int, scale: float | None, floor: float) -> float:
+    """Draw the flow's arrows onto ``img`` in place; returns the scale used."""
+    h, w = flow.shape
+    ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
+    u, v = flow.dx[ys, xs], flow.dy[ys, xs]
+    length = np.hypot(u, v)
+    keep = length > floor
+    if flow.valid is not None:
+        keep &= flow.valid[ys, xs]
+    if not keep.any():
+        return 1.0 if scale is None else scale
+    if scale is None:
+        p95 = float(np.percentile(length[keep], 95))
+        scale = 0.9 * step / p95 if p95 > 0 else 1.0
+    colors = flow_to_color(u[keep], v[keep], max_flow=float(length[keep].max()))
+    for x, y, a, b, c in zip(xs[keep], ys[keep], u[keep], v[keep], colors, strict=True):
+        end = (int(round(x + scale * a)), int(round(y + scale * b)))
+        color = tuple(int(t) * 3 // 4 for t in c)  # a touch darker than the wheel
+        cv2.arrowedLine(img, (int(x), int(y)), end, (0, 0, 0), 2, cv2.LINE_AA, tipLength=0.3)
+        cv2.arrowedLine(img, (int(x), int(y)), end, color, 1, cv2.LINE_AA, tipLength=0.3)
+    return scale
+
+
 def arrows(
     frame: NDArray,
     flow: FlowField,
@@ -181,11 +206,11 @@ def arrows(
     frame : ndarray
         The first frame (gray, RGB, any dtype that converts to uint8).
     step : int, optional
-        Grid spacing in px; default about 32 arrows across the short side.
+        Grid spacing in px; default about 20 arrows across the short side.
     scale : float, optional
         Arrow length per px of displacement; default so that the 95th percentile
-        of moving lengths draws 0.9 grid steps long (motion stays visible
-        even when it is sub-pixel). The caption says the scale.
+        of moving lengths draws 0.9 grid steps long (motion stays visible even
+        when it is sub-pixel). The caption says the scale.
     noise_floor : float, optional
         Shorter displacements get no arrow (default: the field's noise floor).
     """
@@ -195,27 +220,10 @@ def arrows(
             f"frame is {img.shape[1]}×{img.shape[0]} but the flow is "
             f"{flow.shape[1]}×{flow.shape[0]}"
         )
-    h, w = flow.shape
-    step = step or max(12, min(h, w) // 20)
+    step = step or max(12, min(flow.shape) // 20)
     floor = flow.noise_floor() if noise_floor is None else noise_floor
-    ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
-    u, v = flow.dx[ys, xs], flow.dy[ys, xs]
-    length = np.hypot(u, v)
-    keep = length > floor
-    if flow.valid is not None:
-        keep &= flow.valid[ys, xs]
-    if scale is None:
-        p95 = float(np.percentile(length[keep], 95)) if keep.any() else 1.0
-        scale = 0.9 * step / p95 if p95 > 0 else 1.0
-    colors = flow_to_color(
-        u[keep], v[keep], max_flow=float(length[keep].max()) if keep.any() else 1.0
-    )
     img = (img.astype(np.float32) * 0.75 + 64).astype(np.uint8)  # fade so arrows stand out
-    for x, y, a, b, c in zip(xs[keep], ys[keep], u[keep], v[keep], colors, strict=True):
-        end = (int(round(x + scale * a)), int(round(y + scale * b)))
-        color = tuple(int(t) * 3 // 4 for t in c)  # a touch darker than the wheel
-        cv2.arrowedLine(img, (int(x), int(y)), end, (0, 0, 0), 2, cv2.LINE_AA, tipLength=0.3)
-        cv2.arrowedLine(img, (int(x), int(y)), end, color, 1, cv2.LINE_AA, tipLength=0.3)
+    scale = _draw_arrows(img, flow, step, scale, floor)
     return _caption(
         img,
         [
@@ -224,6 +232,73 @@ def arrows(
             _axes_line(reference),
         ],
     )
+
+
+def annotate_frame(
+    frame: NDArray,
+    flow: FlowField,
+    stats: FlowStats,
+    *,
+    t: float | None = None,
+    alert: bool = False,
+    step: int | None = None,
+    scale: float | None = None,
+) -> RGB:
+    """A video frame with the flow's arrows and a compass of the dominant direction.
+
+    The compass has N up on screen; its needle points the way things move, with
+    the speed and the direction (in the statistics' reference) written beside it.
+    An alert draws a red border and "AGAINST EXPECTED DIRECTION".
+    """
+    img = _rgb(frame).copy()
+    h, w = img.shape[:2]
+    _draw_arrows(img, flow, step or max(16, min(h, w) // 18), scale, stats.noise_floor)
+    r = max(18, min(h, w) // 10)
+    c = (r + 10, r + 10)
+    overlay = img.copy()
+    cv2.circle(overlay, c, r + 6, (255, 255, 255), -1, cv2.LINE_AA)
+    img = cv2.addWeighted(overlay, 0.7, img, 0.3, 0)
+    cv2.circle(img, c, r, (60, 60, 60), 1, cv2.LINE_AA)
+    font, fs = cv2.FONT_HERSHEY_SIMPLEX, max(0.35, r / 60)
+    for name, deg in (("N", 90.0), ("E", 0.0), ("S", -90.0), ("W", 180.0)):
+        ux, uy = motion.unit_vector(deg)  # screen directions, right-ccw
+        (tw, th), _ = cv2.getTextSize(name, font, fs, 1)
+        p = (int(c[0] + 0.78 * r * ux - tw / 2), int(c[1] + 0.78 * r * uy + th / 2))
+        cv2.putText(img, name, p, font, fs, (90, 90, 90), 1, cv2.LINE_AA)
+    if stats.moving:
+        ux, uy = motion.unit_vector(
+            stats.dominant_direction, reference=stats.reference, units=stats.units
+        )
+        tip = (int(round(c[0] + 0.62 * r * ux)), int(round(c[1] + 0.62 * r * uy)))
+        cv2.arrowedLine(img, c, tip, (200, 30, 30), 3, cv2.LINE_AA, tipLength=0.3)
+        deg = float(motion.to_degrees(stats.dominant_direction, stats.units))
+        text = f"{stats.speed_median:.3g} {stats.speed_unit}  {deg:.1f} deg {stats.compass}"
+    else:
+        text = "no motion"
+    lines = [text, f"({stats.reference})" + ("" if t is None else f"  t={t:.2f} s")]
+    lh = int(26 * fs / 0.5)
+    sizes = [cv2.getTextSize(line, font, fs * 1.1, 1)[0] for line in lines]
+    x0, y0 = c[0] + r + 12, c[1] - lh // 2 - 4
+    x1, y1 = x0 + max(sz[0] for sz in sizes) + 12, y0 + lh * len(lines) + 6
+    panel = img.copy()
+    cv2.rectangle(panel, (x0, y0), (min(x1, w - 1), y1), (0, 0, 0), -1)
+    img = cv2.addWeighted(panel, 0.55, img, 0.45, 0)
+    for i, line in enumerate(lines):
+        p = (x0 + 6, y0 + lh * (i + 1) - 6)
+        cv2.putText(img, line, p, font, fs * 1.1, (255, 255, 255), 1, cv2.LINE_AA)
+    if alert:
+        cv2.rectangle(img, (2, 2), (w - 3, h - 3), (230, 0, 0), 6)
+        cv2.putText(
+            img,
+            "AGAINST EXPECTED DIRECTION",
+            (14, h - 16),
+            font,
+            fs * 1.2,
+            (230, 0, 0),
+            2,
+            cv2.LINE_AA,
+        )
+    return img
 
 
 def _rgb(frame: NDArray) -> RGB:
@@ -303,3 +378,69 @@ def save_png(path: str | Path, image: RGB) -> Path:
     if not ok:
         raise FlowdirError(f"{p}: cannot write the image (does the folder exist?)")
     return p
+
+
+def timeline(
+    rows: list[dict[str, Any]],
+    *,
+    events: list[dict[str, Any]] = (),  # type: ignore[assignment]
+    path: str | Path | None = None,
+    title: str = "",
+    scope: str = "frame",
+) -> Any:
+    """Direction and speed over time, alerts shaded.
+
+    The direction panel plots points, not a line, so a direction that crosses
+    ±180° is not drawn as a jump across the panel; the smoothed direction is a
+    line broken where it wraps.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    rs = [r for r in rows if r.get("scope", "frame") == scope]
+    t = np.array([r["t"] for r in rs], float)
+    d = np.array([np.nan if r["direction_deg"] is None else r["direction_deg"] for r in rs])
+    sm = np.array(
+        [
+            np.nan if r.get("direction_smoothed_deg") is None else r["direction_smoothed_deg"]
+            for r in rs
+        ]
+    )
+    sp = np.array([r["speed"] for r in rs], float)
+    ref = rs[0]["reference"] if rs else "right-ccw"
+    unit = rs[0]["speed_unit"] if rs else "px/s"
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 5.6), sharex=True)
+    ax1.plot(t, d, ".", ms=3, color="tab:blue", label="dominant direction")
+    if np.isfinite(sm).any():
+        jumps = np.abs(np.diff(sm)) > 180
+        sm_line = sm.copy()
+        sm_line[1:][jumps] = np.nan  # break the line where it wraps
+        ax1.plot(t, sm_line, "-", lw=1.2, color="tab:orange", label="smoothed")
+    ax1.set_ylim(-180, 180)
+    ax1.set_yticks(range(-180, 181, 45))
+    ax1.set_ylabel(f"direction (°)\n{ref}")
+    ax1.legend(loc="upper right", fontsize=8)
+    ax2.plot(t, sp, "-", color="tab:green")
+    ax2.set_ylabel(f"speed ({unit})")
+    ax2.set_xlabel("time (s)")
+    for e in events:
+        if e.get("scope", "frame") != scope:
+            continue
+        end = e["end"] if e["end"] is not None else (t.max() if t.size else e["start"])
+        for ax in (ax1, ax2):
+            ax.axvspan(e["start"], end, color="tab:red", alpha=0.15, lw=0)
+    ref_label = motion.REFERENCES[ref].label if ref in motion.REFERENCES else ref
+    ax1.set_title(
+        (title + "\n" if title else "")
+        + f"{ref}: {ref_label}; red = against the expected direction",
+        fontsize=9,
+    )
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+    return fig
