@@ -281,6 +281,152 @@ def _bad_row(
     return None
 
 
+# --- methods ------------------------------------------------------------------------
+
+
+@cli.command("methods")
+@click.option("--verbose", "-v", is_flag=True, help="Also list each method's parameters.")
+def methods_cmd(verbose: bool) -> None:
+    """The optical-flow methods and presets, with their measured accuracy and speed.
+
+    EPE/AE: mean over the 8 Middlebury training pairs (gray, frame 10 → 11) of the
+    mean endpoint error (px) and angular error (°); ms: median per pair.
+    """
+    from . import estimators
+
+    rows = []
+    for m in estimators.methods():
+        meas = estimators.measured(m.name)
+        rows.append(
+            [
+                m.name,
+                m.family,
+                "—" if meas is None else f"{meas.epe:.3f}",
+                "—" if meas is None else f"{meas.ae:.2f}",
+                "—" if meas is None else f"{meas.ms:,.0f}" if meas.ms >= 100 else f"{meas.ms:.1f}",
+                m.summary,
+            ]
+        )
+    header = ["method", "family", "EPE px", "AE °", "ms", "what it is"]
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header) - 1)]
+    for r in [header, *rows]:
+        cells = [
+            c.rjust(w) if 2 <= i <= 4 else c.ljust(w)
+            for i, (c, w) in enumerate(zip(r, widths, strict=False))
+        ]
+        click.echo("  ".join([*cells, r[-1]]))
+        if verbose and r is not header:
+            m = estimators.get_method(r[0])
+            for label, params in (("pipeline", m.fixed), ("parameters", m.defaults)):
+                if params:
+                    text = ", ".join(f"{k}={v!r}" for k, v in params.items())
+                    click.echo(f"    {label}: {text}")
+    meas = next((estimators.measured(m.name) for m in estimators.methods()), None)
+    if meas is not None:
+        click.echo(f"\nmeasured: {meas.note}\nreproduce: {meas.command}")
+
+
+# --- bench ---------------------------------------------------------------------------
+
+
+@cli.group()
+def bench() -> None:
+    """Benchmarks: accuracy against ground truth."""
+
+
+@bench.command("accuracy")
+@click.option(
+    "--data",
+    "data",
+    multiple=True,
+    type=click.Path(file_okay=False),
+    help="Middlebury-layout folder (repeatable). Default: ../shared/data/middlebury "
+    "from the repository root, or $FLOWDIR_MIDDLEBURY.",
+)
+@click.option(
+    "--methods",
+    "method_list",
+    default="",
+    help="Comma-separated method names (default: all; see 'flowdir methods').",
+)
+@click.option(
+    "--synthetic/--no-synthetic",
+    default=True,
+    show_default=True,
+    help="Also run the built-in synthetic suite (exact ground truth).",
+)
+@click.option(
+    "--repeat",
+    type=click.IntRange(1),
+    default=3,
+    show_default=True,
+    help="Timed runs per pair (after one warm-up run).",
+)
+@click.option(
+    "--csv",
+    "csv_path",
+    type=click.Path(dir_okay=False),
+    help="Write one row per method and pair here.",
+)
+def bench_accuracy(
+    data: tuple[str, ...], method_list: str, synthetic: bool, repeat: int, csv_path: str | None
+) -> None:
+    """EPE, angular and direction error and time per pair of each method.
+
+    Direction error counts pixels whose true motion is at least 0.5 px.
+    """
+    from . import estimators, evaluate
+
+    names = [n.strip() for n in method_list.split(",") if n.strip()] or estimators.method_names()
+    for n in names:
+        estimators.get_method(n)
+    datasets = []
+    if data:
+        for d in data:
+            datasets.append((str(d), evaluate.load_middlebury(evaluate.find_middlebury(d))))
+    else:
+        found = evaluate.find_middlebury()
+        if found is None:
+            click.echo(
+                "Middlebury data not found (no shared/data/middlebury above the repository, "
+                f"no ${evaluate.DATA_ENV}); skipping it — pass --data DIR.",
+                err=True,
+            )
+        else:
+            datasets.append((str(found), evaluate.load_middlebury(found)))
+    if synthetic:
+        datasets.append(("synthetic suite", evaluate.synthetic_suite()))
+    if not datasets:
+        raise FlowdirError("nothing to run: no Middlebury data and --no-synthetic")
+    all_results = []
+    for label, pairs in datasets:
+        click.echo(f"running {len(names)} methods on {len(pairs)} pairs of {label} …", err=True)
+        results = evaluate.benchmark(pairs, names, repeat=repeat)
+        all_results += [(label, r) for r in results]
+        click.echo(f"\n{label}\n")
+        click.echo(evaluate.markdown_table(evaluate.summarize(results)))
+    if csv_path is not None:
+        try:
+            f = open(csv_path, "w", newline="", encoding="utf-8")
+        except OSError as exc:
+            raise FlowdirError(f"--csv {csv_path}: cannot write ({exc.strerror})") from None
+        with f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(["data", "sequence", "method", "epe_px", "ae_deg", "direction_deg", "ms"])
+            for label, r in all_results:
+                w.writerow(
+                    [
+                        label,
+                        r.sequence,
+                        r.method,
+                        f"{r.epe:.6f}",
+                        f"{r.ae:.6f}",
+                        f"{r.direction:.6f}",
+                        f"{r.ms:.3f}",
+                    ]
+                )
+
+
 # --- entry point -------------------------------------------------------------------
 
 

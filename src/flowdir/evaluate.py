@@ -53,6 +53,7 @@ __all__ = [
     "find_middlebury",
     "fourier_shift",
     "load_middlebury",
+    "markdown_table",
     "score",
     "summarize",
     "synthetic_suite",
@@ -659,3 +660,24 @@ def summarize(results: Iterable[Result]) -> list[Summary]:
             )
         )
     return out
+
+
+def markdown_table(summaries: Iterable[Summary], *, baseline: str | None = "dis-fast") -> str:
+    """A Markdown table of summaries: EPE, AE, direction error, ms per pair.
+
+    With ``baseline`` among the methods, a column gives each time as a multiple of
+    the baseline's (measured in the same run, so comparable across machines).
+    """
+    rows = list(summaries)
+    base = next((s.ms for s in rows if s.method == baseline), None)
+    head = ["method", "mean EPE (px)", "mean AE (°)", "direction error (°)", "median ms per pair"]
+    if base:
+        head.append(f"× {baseline} time")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for s in rows:
+        ms = f"{s.ms:,.0f}" if s.ms >= 100 else f"{s.ms:.1f}"
+        cells = [s.method, f"{s.epe:.3f}", f"{s.ae:.2f}", f"{s.direction:.2f}", ms]
+        if base:
+            cells.append(f"{s.ms / base:.2f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
