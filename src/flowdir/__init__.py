@@ -1,1 +1,36 @@
-"""flowdir: which way things move and how fast, from a displacement or from optical flow."""
+"""flowdir: which way things move and how fast, from a displacement or from optical flow.
+
+>>> import flowdir
+>>> round(float(flowdir.compute(15, -8, dt=0.04).direction), 2)
+28.07
+
+The main entry points, imported on first use (so the calculator starts fast):
+
+* :func:`compute` — the calculator (:mod:`flowdir.motion`);
+* :func:`estimate` — optical flow between two frames → :class:`FlowField`;
+* :func:`track`, :func:`analyze_video` — direction and speed over a video.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .motion import FlowdirError, compute
+
+__all__ = ["FlowField", "FlowdirError", "analyze_video", "compute", "estimate", "track"]
+
+_LAZY = {
+    "estimate": ("flowdir.estimators", "estimate"),
+    "FlowField": ("flowdir.field", "FlowField"),
+    "track": ("flowdir.video", "track"),
+    "analyze_video": ("flowdir.video", "analyze_video"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        return getattr(importlib.import_module(module), attr)
+    raise AttributeError(f"module 'flowdir' has no attribute {name!r}")

@@ -427,13 +427,483 @@ def bench_accuracy(
                 )
 
 
+# --- pair ------------------------------------------------------------------------------
+
+
+def _time_options(f: Any) -> Any:
+    f = click.option("--fps", type=float, help="Frame rate, frames/s (instead of --dt).")(f)
+    f = click.option("--dt", type=float, help="Seconds between the two frames.")(f)
+    return f
+
+
+CAMERA_CHOICE = click.Choice(["affine", "homography", "none"])
+
+
+@cli.command()
+@click.argument("frame0", type=click.Path(dir_okay=False))
+@click.argument("frame1", type=click.Path(dir_okay=False))
+@_time_options
+@click.option(
+    "--method",
+    default="balanced",
+    show_default=True,
+    help="Preset or method (see 'flowdir methods').",
+)
+@click.option(
+    "--reference",
+    type=REFERENCE_CHOICE,
+    default="right-ccw",
+    show_default=True,
+    help="Where 0° lies on screen and which way angles turn.",
+)
+@click.option(
+    "--y-axis",
+    type=Y_AXIS_CHOICE,
+    default="down",
+    show_default=True,
+    help="Sign convention of vy in the output (directions are on screen).",
+)
+@click.option("--roi", help="Only this region: x,y,w,h or 'x1,y1 x2,y2 x3,y3' (px).")
+@click.option(
+    "--camera",
+    type=CAMERA_CHOICE,
+    default="affine",
+    show_default=True,
+    help="Global-motion model fitted to split camera from object motion.",
+)
+@click.option(
+    "--noise-floor",
+    type=float,
+    help="Still below this displacement, px (default: chosen from the flow).",
+)
+@click.option(
+    "--no-consistency",
+    is_flag=True,
+    help="Skip the forward–backward check (twice as fast, no occlusion mask).",
+)
+@click.option("--bins", type=int, default=16, show_default=True, help="Direction histogram bins.")
+@click.option(
+    "--save-flow",
+    type=click.Path(dir_okay=False),
+    help="Write the flow: .flo, .png (KITTI) or .npy.",
+)
+@click.option(
+    "--save-vis",
+    metavar="PREFIX",
+    help="Write PREFIX_color.png, PREFIX_arrows.png and PREFIX_rose.png.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def pair(
+    frame0: str,
+    frame1: str,
+    dt: float | None,
+    fps: float | None,
+    method: str,
+    reference: str,
+    y_axis: str,
+    roi: str | None,
+    camera: str,
+    noise_floor: float | None,
+    no_consistency: bool,
+    bins: int,
+    save_flow: str | None,
+    save_vis: str | None,
+    as_json: bool,
+) -> None:
+    """Which way things moved between two images, and how fast.
+
+    \b
+    Example:  flowdir pair frame10.png frame11.png --fps 30 --json
+    """
+    import time
+
+    from . import estimators
+    from .field import Region
+
+    region = Region.parse(roi) if roi else None
+    t0 = time.perf_counter()
+    flow = estimators.estimate(
+        frame0, frame1, method=method, dt=dt, fps=fps, consistency=not no_consistency
+    )
+    ms = (time.perf_counter() - t0) * 1e3
+    stats = flow.statistics(
+        reference=reference,
+        region=region,
+        noise_floor=noise_floor,
+        camera=None if camera == "none" else camera,
+    )
+    hist = flow.histogram(
+        bins=bins, reference=reference, region=region, noise_floor=stats.noise_floor
+    )
+    out = stats.to_dict()
+    vx, vy = motion.velocity(
+        stats.mean_dx, stats.mean_dy if y_axis == "down" else -stats.mean_dy, dt=flow.dt
+    )
+    out.update(
+        vx=float(vx),
+        vy=float(vy),
+        y_axis=y_axis,
+        method=flow.method,
+        ms=ms,
+        width=flow.shape[1],
+        height=flow.shape[0],
+        dt=flow.dt,
+        roi=None if region is None else region.to_dict(),
+        histogram={
+            "centers_deg": [float(c) for c in hist.centers],
+            "fractions": [float(f) for f in hist.fractions],
+            "weights": hist.weights,
+        },
+    )
+    if save_flow:
+        from . import io
+
+        out["flow_file"] = str(io.write_flow(save_flow, flow))
+    if save_vis:
+        out["pictures"] = _save_pictures(save_vis, frame0, flow, stats, hist, reference)
+    if as_json:
+        click.echo(json.dumps(out))
+        return
+    _print_pair(out)
+
+
+def _save_pictures(
+    prefix: str, frame0: str, flow: Any, stats: Any, hist: Any, reference: str
+) -> list[str]:
+    from . import viz
+    from .estimators._frames import read_frame
+
+    first = read_frame("frame0", frame0)
+    if first.ndim == 3:  # OpenCV reads BGR; the pictures are RGB
+        first = first[..., 2::-1]
+    paths = [
+        viz.save_png(f"{prefix}_color.png", viz.flow_with_legend(flow, reference=reference)),
+        viz.save_png(
+            f"{prefix}_arrows.png",
+            viz.arrows(first, flow, noise_floor=stats.noise_floor, reference=reference),
+        ),
+    ]
+    viz.rose(hist, stats=stats, path=f"{prefix}_rose.png")
+    return [str(p) for p in paths] + [f"{prefix}_rose.png"]
+
+
+def _print_pair(r: dict[str, Any]) -> None:
+    su = r["speed_unit"]
+    d = r["dominant_direction_deg"]
+    rows = [
+        ("frames", f"{r['width']}×{r['height']} px, method {r['method']} ({r['ms']:.0f} ms)"),
+        (
+            "direction",
+            "undefined (nothing moves)"
+            if d is None
+            else f"{d:.2f}°  ({r['reference']}), {r['description']}, {r['compass']}",
+        ),
+        (
+            "speed",
+            f"median {_fmt(r['speed'], 4)} {su} (p10 {_fmt(r['speed_p10'], 3)}, "
+            f"p90 {_fmt(r['speed_p90'], 3)})",
+        ),
+        ("velocity", f"vx {_fmt(r['vx'], 4)}, vy {_fmt(r['vy'], 4)} {su} (y {r['y_axis']})"),
+        ("coherence", f"{_fmt(r['coherence'], 3)} (1 = all pixels move one way)"),
+        (
+            "moving",
+            f"{100 * r['moving_fraction']:.1f}% of trusted pixels "
+            f"(still below {_fmt(r['noise_floor_px'], 3)} px); "
+            f"{100 * r['valid_fraction']:.1f}% trusted",
+        ),
+    ]
+    cam = r.get("camera")
+    if cam:
+        cd = "still" if cam["direction"] is None else f"{cam['direction']:.1f}°"
+        rows.append(
+            (
+                "camera",
+                f"scene moves {cd}, {_fmt(cam['speed'], 3)} {su} at the centre; "
+                f"rotation {cam['rotation']:.2f}°, scale {cam['scale']:.4f}",
+            )
+        )
+        obj = r.get("objects")
+        if obj:
+            od = obj["dominant_direction_deg"]
+            rows.append(
+                (
+                    "objects",
+                    "no motion against the scene"
+                    if od is None
+                    else f"{od:.1f}° at {_fmt(obj['speed'], 4)} {su} "
+                    f"({100 * obj['moving_fraction']:.1f}% of pixels)",
+                )
+            )
+    for key in ("flow_file", "pictures"):
+        if r.get(key):
+            rows.append(("wrote", ", ".join(r[key]) if isinstance(r[key], list) else r[key]))
+    click.echo("\n".join(f"{k:<10} {v}" for k, v in rows))
+
+
+# --- video -----------------------------------------------------------------------------
+
+
+def _parse_expect(texts: tuple[str, ...], after: float, hysteresis: float) -> Any:
+    from .video import Expectation
+
+    if not texts:
+        return None
+    out: dict[str, Any] = {}
+    for text in texts:
+        scope, _, spec = text.rpartition(":") if ":" in text else ("", "", text)
+        e = Expectation.parse(spec, min_duration=after, hysteresis=hysteresis)
+        if not scope:
+            return (
+                e
+                if len(texts) == 1
+                else _err(
+                    "--expect: give either one expectation for everything or NAME:90±30 per region"
+                )
+            )
+        out[scope] = e
+    return out
+
+
+def _err(message: str) -> Any:
+    raise FlowdirError(message)
+
+
+@cli.command()
+@click.argument("source")
+@click.option(
+    "--method", default="fast", show_default=True, help="Preset or method (see 'flowdir methods')."
+)
+@click.option("--fps", type=float, help="Frame rate of an image sequence (folder or glob).")
+@click.option("--start", type=float, help="Start at this time, s.")
+@click.option("--end", type=float, help="Stop at this time, s.")
+@click.option(
+    "--step", type=int, default=1, show_default=True, help="Pairs are this many frames apart."
+)
+@click.option("--scale", "resize", type=float, help="Resize frames by this factor first.")
+@click.option("--max-frames", type=int, help="Stop after this many frames.")
+@click.option("--reference", type=REFERENCE_CHOICE, default="right-ccw", show_default=True)
+@click.option(
+    "--roi",
+    "rois",
+    multiple=True,
+    metavar="[NAME=]x,y,w,h",
+    help="A region with its own rows (and alerts); repeatable.",
+)
+@click.option("--grid", metavar="RxC", help="Rows per grid cell too, e.g. 2x3.")
+@click.option(
+    "--expect",
+    "expects",
+    multiple=True,
+    metavar="[NAME:]DIR±TOL",
+    help="Expected direction, e.g. 90±30 (degrees in --reference).",
+)
+@click.option(
+    "--alert-after",
+    type=float,
+    default=0.5,
+    show_default=True,
+    help="Seconds a deviation (or a return) must last.",
+)
+@click.option(
+    "--hysteresis",
+    type=float,
+    default=5.0,
+    show_default=True,
+    help="Degrees inside the tolerance needed to end an alert.",
+)
+@click.option("--camera", type=CAMERA_CHOICE, default="affine", show_default=True)
+@click.option(
+    "--compensate",
+    is_flag=True,
+    help="Judge --expect on motion relative to the scene (moving camera).",
+)
+@click.option(
+    "--smooth",
+    type=int,
+    default=5,
+    show_default=True,
+    help="Pairs in the smoothed direction (circular moving mean).",
+)
+@click.option("--m-per-px", type=float, help="Metres per pixel: adds m/s and km/h.")
+@click.option(
+    "--calibrate",
+    metavar="x1,y1,x2,y2,METRES",
+    help="Two pixels a known distance apart (instead of --m-per-px).",
+)
+@click.option("--out", type=click.Path(dir_okay=False), help="Rows: .csv, .jsonl or .parquet.")
+@click.option("--events", type=click.Path(dir_okay=False), help="Alerts: .csv/.jsonl/.parquet.")
+@click.option("--annotate", type=click.Path(dir_okay=False), help="Annotated video (.mp4).")
+@click.option("--plot", type=click.Path(dir_okay=False), help="Timeline picture (.png).")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def video(
+    source: str,
+    method: str,
+    fps: float | None,
+    start: float | None,
+    end: float | None,
+    step: int,
+    resize: float | None,
+    max_frames: int | None,
+    reference: str,
+    rois: tuple[str, ...],
+    grid: str | None,
+    expects: tuple[str, ...],
+    alert_after: float,
+    hysteresis: float,
+    camera: str,
+    compensate: bool,
+    smooth: int,
+    m_per_px: float | None,
+    calibrate: str | None,
+    out: str | None,
+    events: str | None,
+    annotate: str | None,
+    plot: str | None,
+    as_json: bool,
+    quiet: bool,
+) -> None:
+    """Direction and speed over time for a video, an image sequence or a camera.
+
+    \b
+    Example:  flowdir video traffic.mp4 --expect 0±45 --out rows.csv --events alerts.csv
+    """
+    from .field import Region
+    from .video import analyze_video
+
+    if m_per_px is not None and calibrate:
+        raise FlowdirError("give --m-per-px or --calibrate, not both")
+    if calibrate:
+        try:
+            x1, y1, x2, y2, metres = (float(v) for v in calibrate.split(","))
+        except ValueError:
+            raise FlowdirError(f"--calibrate {calibrate!r}: expected x1,y1,x2,y2,METRES") from None
+        m_per_px = motion.metres_per_pixel((x1, y1), (x2, y2), metres)
+    grid_rc = None
+    if grid:
+        try:
+            r, c = (int(v) for v in grid.lower().split("x"))
+        except ValueError:
+            raise FlowdirError(f"--grid {grid!r}: expected ROWSxCOLS, e.g. 2x3") from None
+        grid_rc = (r, c)
+    regions = []
+    for i, text in enumerate(rois):
+        reg = Region.parse(text)
+        regions.append(reg if reg.name else Region(f"roi{i + 1}", reg.rect, reg.polygon))
+    progress, bar = _progress(quiet)
+    try:
+        result = analyze_video(
+            source,
+            out=out,
+            events=events,
+            annotate=annotate,
+            plot=plot,
+            m_per_px=m_per_px,
+            keep_rows=False,
+            progress=progress,
+            method=method,
+            reference=reference,
+            regions=regions,
+            grid=grid_rc,
+            expect=_parse_expect(expects, alert_after, hysteresis),
+            camera=None if camera == "none" else camera,
+            compensate=compensate,
+            smooth=smooth,
+            fps=fps,
+            start=start,
+            end=end,
+            step=step,
+            scale=resize,
+            max_frames=max_frames,
+        )
+    finally:
+        if bar is not None:
+            bar.stop()
+    s = result.summary
+    if as_json:
+        click.echo(json.dumps(s))
+    else:
+        _print_video(s, out=out, events=events, annotate=annotate, plot=plot)
+    if result.problem:
+        click.echo(f"flowdir: warning: {result.problem}; the results before it are kept", err=True)
+        raise click.exceptions.Exit(1)
+    if s.get("stopped") == "interrupted":
+        raise click.exceptions.Exit(130)
+
+
+def _progress(quiet: bool) -> tuple[Any, Any]:
+    """A rich progress bar on a terminal (stderr), nothing otherwise."""
+    if quiet or not sys.stderr.isatty():
+        return None, None
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    bar = Progress(
+        TextColumn("pairs"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[fps]:.0f} pairs/s"),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    )
+    task = bar.add_task("video", total=None, fps=0.0)
+    bar.start()
+    import time
+
+    t0 = time.perf_counter()
+
+    def update(done: int, total: int | None) -> None:
+        bar.update(
+            task, completed=done, total=total, fps=done / max(time.perf_counter() - t0, 1e-9)
+        )
+
+    return update, bar
+
+
+def _print_video(s: dict[str, Any], **files: str | None) -> None:
+    d = s["dominant_direction_deg"]
+    su = s["speed_unit"]
+    sectors = ", ".join(f"{k} {100 * v:.0f}%" for k, v in s["sectors"].items() if v >= 0.005)
+    speed = f"median {_fmt(s['speed'], 4)} {su}, p90 {_fmt(s['speed_p90'], 4)}"
+    if s.get("speed_m_s") is not None:
+        speed += f" ({_fmt(s['speed_m_s'], 3)} m/s, {_fmt(s['speed_km_h'], 3)} km/h)"
+    rows = [
+        (
+            "source",
+            f"{s['source']} ({s['pairs']} pairs, {s['duration_s']:.2f} s, "
+            f"{_fmt(s['fps_processed'], 3)} pairs/s, method {s['method']})",
+        ),
+        (
+            "direction",
+            "undefined (nothing moved)"
+            if d is None
+            else f"{d:.1f}° ({s['reference']}, {s['compass']}), "
+            f"coherence {_fmt(s['coherence'], 3)}",
+        ),
+        ("speed", speed),
+        ("time in", sectors or "—"),
+        ("alerts", str(s["alerts"])),
+    ]
+    if s.get("stopped"):
+        rows.append(("stopped", f"{s['stopped']}: the results so far are kept"))
+    rows += [("wrote", f) for f in files.values() if f]
+    click.echo("\n".join(f"{k:<10} {v}" for k, v in rows))
+
+
 # --- entry point -------------------------------------------------------------------
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI. Bad input: one line on stderr and exit code 2."""
     try:
-        cli.main(args=argv, prog_name="flowdir", standalone_mode=False)
+        rv = cli.main(args=argv, prog_name="flowdir", standalone_mode=False)
     except FlowdirError as exc:
         click.echo(f"flowdir: error: {exc}", err=True)
         return 2
@@ -447,7 +917,7 @@ def main(argv: list[str] | None = None) -> int:
         return exc.exit_code
     except (BrokenPipeError, KeyboardInterrupt):
         return 130
-    return 0
+    return rv if isinstance(rv, int) else 0  # click returns Exit codes when not standalone
 
 
 if __name__ == "__main__":

@@ -446,6 +446,9 @@ class FlowStats:
         Circular standard deviation of the directions, in ``units``.
     speed_median, speed_mean, speed_p10, speed_p90 : float
         Speed of the moving pixels (0 when nothing moves), in ``speed_unit``.
+    mean_dx, mean_dy : float
+        Mean displacement of the moving pixels, px per pair, image axes (dy down);
+        0 when nothing moves.
     moving_fraction : float
         Share of the considered pixels that move (|d| > ``noise_floor``).
     valid_fraction : float
@@ -468,6 +471,8 @@ class FlowStats:
     speed_p10: float
     speed_p90: float
     speed_unit: str
+    mean_dx: float
+    mean_dy: float
     moving_fraction: float
     valid_fraction: float
     noise_floor: float
@@ -507,6 +512,8 @@ class FlowStats:
             "speed_p10": num(self.speed_p10),
             "speed_p90": num(self.speed_p90),
             "speed_unit": self.speed_unit,
+            "mean_dx_px": self.mean_dx,
+            "mean_dy_px": self.mean_dy,
             "moving_fraction": num(self.moving_fraction),
             "valid_fraction": num(self.valid_fraction),
             "noise_floor_px": self.noise_floor,
@@ -662,6 +669,8 @@ def _stats(
         speed_p10=p10,
         speed_p90=p90,
         speed_unit="px/frame" if dt is None else "px/s",
+        mean_dx=sx / lm.size if lm.size else 0.0,
+        mean_dy=sy / lm.size if lm.size else 0.0,
         moving_fraction=float(lm.size / x.size) if x.size else 0.0,
         valid_fraction=x.size / n_region if n_region else 0.0,
         noise_floor=floor,

@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -213,6 +214,20 @@ class VideoFileSource(_Source):
                 raise StreamProblem(
                     last_t, f"{self.path}: decoding failed ({_av_message(exc)})"
                 ) from None
+            stated = self.info.duration
+            frame_time = 1.0 / self.info.fps if self.info.fps else 0.0
+            if (
+                stated is not None
+                and last_t is not None
+                and self.opts.end is None
+                and last_t < stated - 3 * frame_time - 0.05
+            ):
+                # FFmpeg stops quietly at a cut-off end: compare with what the file states
+                raise StreamProblem(
+                    last_t,
+                    f"{self.path}: the video ends before its stated "
+                    f"duration of {stated:.3f} s (truncated?)",
+                )
         finally:
             container.close()
 
@@ -909,6 +924,9 @@ class VideoResult:
     problem: str | None = None
 
 
+_MS = Fraction(1, 1000)  # millisecond timestamps
+
+
 class _AnnotatedWriter:
     """Encodes annotated frames with PyAV at their true timestamps."""
 
@@ -926,7 +944,7 @@ class _AnnotatedWriter:
         rate = Fraction(fps).limit_denominator(1001) if fps else Fraction(30)
         self.s = self.c.add_stream(codec, rate=rate)
         self.s.width, self.s.height, self.s.pix_fmt = width, height, "yuv420p"
-        self.s.codec_context.time_base = self.s.time_base = Fraction(1, 1000)  # ms timestamps
+        self.s.codec_context.time_base = self.s.time_base = _MS
         self._last = -1
 
     def write(self, rgb: NDArray[np.uint8], t: float) -> None:
@@ -934,7 +952,7 @@ class _AnnotatedWriter:
 
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
         pts = max(int(round(t * 1000)), self._last + 1)
-        frame.pts, frame.time_base = pts, self.s.time_base
+        frame.pts, frame.time_base = pts, _MS  # not s.time_base: the muxer may change it
         self._last = pts
         for packet in self.s.encode(frame):
             self.c.mux(packet)
@@ -1060,7 +1078,7 @@ def analyze_video(
     writer = RowWriter(out, ROW_COLUMNS, metadata=meta) if out else None
     annot = None
     rows: list[dict[str, Any]] = []
-    series: dict[str, list[float]] = {"t": [], "dt": [], "d": [], "s": []}
+    series: dict[str, list[float]] = {"t": [], "dt": [], "d": [], "s": [], "sm": []}
     problems: list[StreamProblem] = []
     trackers: dict[str, AlertTracker] = {}
     stopped = None
@@ -1083,6 +1101,7 @@ def analyze_video(
             series["dt"].append(p.dt)
             series["d"].append(p.stats.dominant_direction)
             series["s"].append(p.stats.speed_median)
+            series["sm"].append(p.smoothed_direction)
             unit = p.stats.speed_unit
             if annotate is not None and p.frames is not None and p.flow is not None:
                 if annot is None:
@@ -1165,10 +1184,11 @@ def _series_rows(series: dict[str, list[float]], reference: str, unit: str) -> l
         {
             "t": t,
             "direction_deg": _num(d),
+            "direction_smoothed_deg": _num(sm),
             "speed": s,
             "scope": "frame",
             "reference": reference,
             "speed_unit": unit,
         }
-        for t, d, s in zip(series["t"], series["d"], series["s"], strict=True)
+        for t, d, s, sm in zip(series["t"], series["d"], series["s"], series["sm"], strict=True)
     ]

@@ -412,14 +412,28 @@ def timeline(
     ref = rs[0]["reference"] if rs else "right-ccw"
     unit = rs[0]["speed_unit"] if rs else "px/s"
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 5.6), sharex=True)
-    ax1.plot(t, d, ".", ms=3, color="tab:blue", label="dominant direction")
+    # centre the direction axis on the clip's mean direction, so that a steady
+    # direction near ±180° sits mid-panel instead of splitting across its edges
+    mean = circular.mean_angle(d, reference=ref).direction if np.isfinite(d).any() else 0.0
+    center = 0.0 if not np.isfinite(mean) else 45.0 * round(mean / 45.0)
+
+    def recentre(a: NDArray) -> NDArray:
+        return center + np.asarray(motion.angle_difference(a, center), float)
+
+    ax1.plot(t, recentre(d), ".", ms=3, color="tab:blue", label="dominant direction")
     if np.isfinite(sm).any():
-        jumps = np.abs(np.diff(sm)) > 180
-        sm_line = sm.copy()
+        sm_line = recentre(sm)
+        jumps = np.abs(np.diff(sm_line)) > 180
         sm_line[1:][jumps] = np.nan  # break the line where it wraps
         ax1.plot(t, sm_line, "-", lw=1.2, color="tab:orange", label="smoothed")
-    ax1.set_ylim(-180, 180)
-    ax1.set_yticks(range(-180, 181, 45))
+    ax1.set_ylim(center - 180, center + 180)
+    ax1.set_yticks(np.arange(center - 180, center + 181, 45))
+    ax1.set_yticklabels(
+        [
+            f"{float(motion.angle_difference(v, 0)):.0f}"
+            for v in np.arange(center - 180, center + 181, 45)
+        ]
+    )
     ax1.set_ylabel(f"direction (°)\n{ref}")
     ax1.legend(loc="upper right", fontsize=8)
     ax2.plot(t, sp, "-", color="tab:green")
