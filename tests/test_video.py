@@ -387,3 +387,26 @@ def test_ctrl_c_keeps_what_was_computed(tmp_path):
     assert summary["stopped"] == "interrupted" and summary["pairs"] > 0
     with out.open() as f:
         assert len(list(csv.DictReader(f))) == summary["pairs"]
+
+
+def test_replay_of_stitched_chunks_equals_one_pass(tmp_path):
+    path = reversing_clip(tmp_path / "rev.mp4")
+    e = Expectation(0.0, 45.0, min_duration=0.2)
+    opts = dict(method="dis-ultrafast", expect=e, camera="affine", smooth=4)
+    whole = analyze_video(path, **opts)
+    parts = [
+        analyze_video(path, start=a, end=b, **opts).rows
+        for a, b in ((0, 0.9), (0.9, 1.7), (1.7, None))
+    ]
+    stitched = []
+    for k, rows in enumerate(parts):  # renumber pairs as one pass would
+        offset = sum(len(p) for p in parts[:k])
+        stitched += [{**r, "pair": r["pair"] + offset} for r in rows]
+    rows, events = video.replay(stitched, expect=e, smooth=4)
+    assert len(rows) == len(whole.rows)
+    for a, b in zip(rows, whole.rows, strict=True):
+        assert a["t"] == pytest.approx(b["t"]) and a["alert"] == b["alert"]
+        assert (a["direction_smoothed_deg"] is None) == (b["direction_smoothed_deg"] is None)
+        if a["direction_smoothed_deg"] is not None:
+            assert a["direction_smoothed_deg"] == pytest.approx(b["direction_smoothed_deg"])
+    assert events == whole.events

@@ -707,6 +707,107 @@ class _Smoother:
         return circular.mean_angle(d, weights=w, reference=self.reference).direction
 
 
+class Temporal:
+    """What a pair's row owes to the pairs before it: the smoothed direction and alerts.
+
+    :func:`track` feeds it pair by pair; :func:`replay` feeds it stored rows, so rows
+    computed in separate pieces (time chunks of one video) can be stitched and get
+    exactly the values one pass over the whole video gives.
+    """
+
+    def __init__(
+        self,
+        expects: dict[str, Expectation],
+        *,
+        smooth: int = 5,
+        reference: str = "right-ccw",
+        compensate: bool = False,
+    ) -> None:
+        self.smoother = _Smoother(smooth, reference)
+        self.trackers = {s: AlertTracker(e, s, reference) for s, e in expects.items()}
+        self.compensate = compensate
+
+    def update(
+        self, t: float, values: dict[str, tuple[float, float, float, float | None, float | None]]
+    ) -> tuple[float, dict[str, bool]]:
+        """``values[scope] = (direction, speed, moving_fraction, object_direction,
+        object_speed)``; returns the smoothed frame direction and each scope's alert."""
+        d, spd, mov, _, _ = values["frame"]
+        smoothed = self.smoother.update(d, spd * mov)
+        alerts = {}
+        for scope, tr in self.trackers.items():
+            d, spd, _, od, ospd = values[scope]
+            if self.compensate and od is not None:
+                d, spd = od, ospd  # judged relative to the scene, camera motion removed
+            alerts[scope] = tr.update(t, d, spd)
+        return smoothed, alerts
+
+    def events(self) -> list[Event]:
+        evs = [e for tr in self.trackers.values() for e in tr.finish()]
+        return sorted(evs, key=lambda e: (e.start, e.scope))
+
+
+def _scope_values(s: FlowStats) -> tuple[float, float, float, float | None, float | None]:
+    o = s.objects
+    return (
+        s.dominant_direction,
+        s.speed_median,
+        s.moving_fraction,
+        None if o is None else o.dominant_direction,
+        None if o is None else o.speed_median,
+    )
+
+
+def replay(
+    rows: Sequence[dict[str, Any]],
+    *,
+    expect: Expectation | dict[str, Expectation] | None = None,
+    smooth: int = 5,
+    reference: str = "right-ccw",
+    compensate: bool = False,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Recompute ``direction_smoothed_deg``, ``alert`` and the events from stored rows.
+
+    ``rows`` are one video's rows in time order (as :meth:`PairResult.rows` gives
+    them); the result is new rows and the events, as one :func:`analyze_video`
+    pass would have given them.
+    """
+    out = [dict(r) for r in rows]
+    scopes = list(dict.fromkeys(r["scope"] for r in out))
+    temporal = Temporal(
+        _expectations(expect, scopes), smooth=smooth, reference=reference, compensate=compensate
+    )
+
+    def nan(v: Any) -> float:
+        return math.nan if v is None else float(v)
+
+    i = 0
+    while i < len(out):
+        j = i
+        while j < len(out) and out[j]["pair"] == out[i]["pair"] and out[j]["t"] == out[i]["t"]:
+            j += 1
+        group = out[i:j]
+        values = {
+            r["scope"]: (
+                nan(r["direction_deg"]),
+                float(r["speed"]),
+                float(r["moving_fraction"]),
+                None
+                if r.get("object_direction_deg") is None and r.get("object_speed") is None
+                else nan(r["object_direction_deg"]),
+                None if r.get("object_speed") is None else float(r["object_speed"]),
+            )
+            for r in group
+        }
+        smoothed, alerts = temporal.update(float(group[0]["t"]), values)
+        for r in group:
+            if r["scope"] == "frame":
+                r["direction_smoothed_deg"] = _num(smoothed)
+            r["alert"] = bool(alerts.get(r["scope"], False))
+        i = j
+    return out, [e.to_dict() for e in temporal.events()]
+
+
 def track(
     source: str | int | Path | _Source,
     *,
@@ -805,11 +906,14 @@ def track(
     for r in regs:
         r.mask(shape)  # a region outside the frame is an error now, not at the first pair
     named = dict(zip(names, regs, strict=True))
-    expects = _expectations(expect, ["frame", *names])
-    trackers = {s: AlertTracker(e, s, reference) for s, e in expects.items()}
+    temporal = Temporal(
+        _expectations(expect, ["frame", *names]),
+        smooth=smooth,
+        reference=reference,
+        compensate=compensate,
+    )
     if alert_trackers is not None:
-        alert_trackers.update(trackers)
-    smoother = _Smoother(smooth, reference)
+        alert_trackers.update(temporal.trackers)
 
     def analyse(flow: FlowField) -> tuple[FlowStats, dict[str, FlowStats]]:
         stats = flow.statistics(
@@ -826,15 +930,9 @@ def track(
     def finish(job: tuple[Any, ...]) -> PairResult:
         index, prev, cur, flow, fut = job
         stats, per_region = fut.result()
-        smoothed = smoother.update(
-            stats.dominant_direction, stats.speed_median * stats.moving_fraction
-        )
-        alerts = {}
-        for scope, tr in trackers.items():
-            st = stats if scope == "frame" else per_region[scope]
-            if compensate and st.objects is not None:
-                st = st.objects  # judged relative to the scene, camera motion removed
-            alerts[scope] = tr.update(prev.t, st.dominant_direction, st.speed_median)
+        values = {"frame": _scope_values(stats)}
+        values.update((n, _scope_values(st)) for n, st in per_region.items())
+        smoothed, alerts = temporal.update(prev.t, values)
         return PairResult(
             index,
             prev.t,
@@ -1127,8 +1225,9 @@ def analyze_video(
         if annot is not None:
             annot.close()
     elapsed = time.perf_counter() - t_start
-    evs = [e for tr in trackers.values() for e in tr.finish()]
-    evs.sort(key=lambda e: (e.start, e.scope))
+    evs = sorted(
+        (e for tr in trackers.values() for e in tr.finish()), key=lambda e: (e.start, e.scope)
+    )
     ev_dicts = [e.to_dict() for e in evs]
     if events is not None:
         write_rows(events, ev_dicts, columns=EVENT_COLUMNS)
