@@ -25,7 +25,7 @@ dev: $(VENV)/.installed-dev
 
 # The main job: the web app on http://$(HOST):$(PORT).
 run: install
-	$(BIN)/flowdir calc --dx 15 --dy -8 --dt 0.04
+	$(BIN)/flowdir serve --host $(HOST) --port $(PORT)
 
 # Browser tests drive Debian's chromium; install it when it is missing.
 chromium:
@@ -40,6 +40,7 @@ test: dev chromium
 
 bench: dev
 	$(BIN)/python bench/motion_bench.py
+	$(BIN)/python bench/web_load.py
 
 lint: dev
 	$(BIN)/ruff check src tests bench scripts
