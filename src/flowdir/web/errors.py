@@ -84,7 +84,8 @@ def _validation_errors(exc: RequestValidationError) -> list[dict[str, Any]]:
         elif kind == "extra_forbidden":
             msg = f"{field} is not a field of this request"
         elif kind == "json_invalid":
-            field, msg = None, f"the request body is not valid JSON ({err.get('ctx', {}).get('error', msg)})"
+            why = err.get("ctx", {}).get("error", msg)
+            field, msg = None, f"the request body is not valid JSON ({why})"
         elif kind == "model_attributes_type" or (kind.endswith("_type") and not loc):
             field, msg = None, "the request body must be a JSON object"
         else:

@@ -51,11 +51,11 @@ INTERRUPTED = "the server stopped while this job was running; upload the file ag
 _PROGRESS_SAVE_S = 1.0  # write progress to SQLite at most this often (memory is live)
 
 
-class JobCancelled(Exception):  # noqa: N818 - reads as what happened
+class JobCancelled(Exception):
     """Raised inside a runner (by its progress callback) once its job is cancelled."""
 
 
-class QueueFull(Exception):  # noqa: N818
+class QueueFull(Exception):
     """Too many jobs are waiting; try again later."""
 
 
@@ -173,8 +173,9 @@ class JobResult:
         try:
             return cls(dict(value.summary), list(value.rows), list(value.events))
         except (AttributeError, TypeError) as exc:
-            raise TypeError(f"the runner returned {type(value).__name__}, which has no "
-                            "summary/rows/events") from exc
+            raise TypeError(
+                f"the runner returned {type(value).__name__}, which has no summary/rows/events"
+            ) from exc
 
 
 def _iso(t: float | None) -> str | None:
@@ -208,6 +209,7 @@ CREATE TABLE IF NOT EXISTS results (
 """
 _COLUMNS = ("id", "state", "created", "filename", "upload", "options", "started", "finished",
             "progress", "message", "error")  # fmt: skip
+_INSERT = f"INSERT INTO jobs ({', '.join(_COLUMNS)}) VALUES ({', '.join('?' * len(_COLUMNS))})"
 
 
 class JobStore:
@@ -222,7 +224,7 @@ class JobStore:
         self.dir = Path(data_dir)
         self.uploads = self.dir / "uploads"
         self.uploads.mkdir(parents=True, exist_ok=True)
-        self._lockfile = open(self.dir / "jobs.lock", "a+")  # noqa: SIM115 - held while open
+        self._lockfile = open(self.dir / "jobs.lock", "a+")
         try:
             fcntl.flock(self._lockfile, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -279,10 +281,7 @@ class JobStore:
             options=dict(options or {}),
         )
         with self._tx() as db:
-            db.execute(
-                f"INSERT INTO jobs ({', '.join(_COLUMNS)}) VALUES ({', '.join('?' * len(_COLUMNS))})",
-                self._row(job),
-            )
+            db.execute(_INSERT, self._row(job))
         return job
 
     @staticmethod
