@@ -342,8 +342,9 @@ def serve(
         )
     except (StoreLocked, OSError) as exc:
         raise FlowdirError(f"--data-dir: {exc}") from None
-    shown = f"[{host}]" if ":" in host else host
-    click.echo(f"flowdir: serving on http://{shown}:{port}  (Ctrl-C stops)", err=True)
+    if port:
+        shown = f"[{host}]" if ":" in host else host
+        click.echo(f"flowdir: open http://{shown}:{port} in a browser (Ctrl-C stops)", err=True)
     uvicorn.run(app, host=host, port=port, log_level=log_level, access_log=access_log)
 
 

@@ -1,7 +1,7 @@
 """``/api/v1/jobs``: upload a file, follow the job, fetch or cancel it.
 
 The app keeps its :class:`~flowdir.web.jobs.JobManager` in ``app.state.jobs``
-and the upload limit in ``app.state.max_upload_bytes``.
+and the upload limit (MiB) in ``app.state.max_upload_mb``.
 """
 
 from __future__ import annotations
@@ -110,13 +110,13 @@ async def create_job(request: Request) -> JSONResponse:
         manager.check_capacity()
     except QueueFull as exc:
         raise ApiError(429, str(exc)) from None
-    limit = request.app.state.max_upload_bytes
+    limit = int(request.app.state.max_upload_mb * 2**20)
     async with request.form(max_files=1, max_fields=8) as form:
         upload = form.get("file")
         if not isinstance(upload, UploadFile):
             raise ApiError(422, "file is required (a multipart upload field named 'file')", "file")
         if upload.size is not None and upload.size > limit:
-            raise ApiError(413, _too_large(limit), "file")
+            raise ApiError(413, too_large(request.app.state.max_upload_mb), "file")
         if not upload.size:
             raise ApiError(422, "file is empty", "file")
         options = _options(form.get("options"))
@@ -134,8 +134,8 @@ async def create_job(request: Request) -> JSONResponse:
     )
 
 
-def _too_large(limit: int) -> str:
-    return f"the upload is larger than this server's limit of {limit / 2**20:g} MiB"
+def too_large(mb: float) -> str:
+    return f"the upload is larger than this server's limit of {mb:g} MiB"
 
 
 def _save(upload: UploadFile, dest: Any) -> None:

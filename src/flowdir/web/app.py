@@ -48,8 +48,8 @@ def plotly_js_path() -> Path:
 class _UploadLimit:
     """Refuse request bodies over ``limit`` bytes on ``path`` with 413, even when chunked."""
 
-    def __init__(self, app: ASGIApp, path: str, limit: int) -> None:
-        self.app, self.path, self.limit = app, path, limit
+    def __init__(self, app: ASGIApp, path: str, limit: int, message: str) -> None:
+        self.app, self.path, self.limit, self.message = app, path, limit, message
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or scope["path"] != self.path or scope["method"] != "POST":
@@ -66,16 +66,13 @@ class _UploadLimit:
             message = await receive()
             seen += len(message.get("body", b""))
             if seen > self.limit:
-                raise ApiError(413, self._message(), "file")
+                raise ApiError(413, self.message, "file")
             return message
 
         await self.app(scope, counted, send)
 
-    def _message(self) -> str:
-        return api_jobs._too_large(self.limit - _FORM_SLACK)
-
     async def _refuse(self, scope: Scope, receive: Receive, send: Send) -> None:
-        body = error_body(413, self._message(), "file")
+        body = error_body(413, self.message, "file")
         await JSONResponse(body, status_code=413, headers={"Connection": "close"})(
             scope, receive, send
         )
@@ -137,8 +134,13 @@ def create_app(
     )
     limit = int(max_upload_mb * 2**20)
     app.state.jobs = jobs
-    app.state.max_upload_bytes = limit
-    app.add_middleware(_UploadLimit, path="/api/v1/jobs", limit=limit + _FORM_SLACK)
+    app.state.max_upload_mb = max_upload_mb
+    app.add_middleware(
+        _UploadLimit,
+        path="/api/v1/jobs",
+        limit=limit + _FORM_SLACK,
+        message=api_jobs.too_large(max_upload_mb),
+    )
     install_handlers(app)
     app.include_router(api_motion.router)
     app.include_router(api_jobs.router)
