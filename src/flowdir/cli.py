@@ -293,19 +293,33 @@ def _bad_row(
     help="Where jobs, results and uploads are kept [default: $XDG_DATA_HOME/flowdir].",
 )
 @click.option(
-    "--max-upload-mb", type=click.FloatRange(min=0, min_open=True), default=1024.0,
-    show_default=True, help="Largest upload accepted, MiB.",
-)  # fmt: skip
+    "--max-upload-mb",
+    type=click.FloatRange(min=0, min_open=True),
+    default=1024.0,
+    show_default=True,
+    help="Largest upload accepted, MiB.",
+)
 @click.option(
-    "--jobs", "job_workers", type=click.IntRange(min=1), default=1, show_default=True,
+    "--jobs",
+    "job_workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
     help="Jobs (e.g. video analyses) that run at once; others wait in a queue.",
-)  # fmt: skip
+)
 @click.option(
-    "--keep-days", type=click.FloatRange(min=0, min_open=True), default=7.0, show_default=True,
+    "--keep-days",
+    type=click.FloatRange(min=0, min_open=True),
+    default=7.0,
+    show_default=True,
     help="Finished jobs and their files are deleted after this many days.",
-)  # fmt: skip
-@click.option("--log-level", type=click.Choice(["debug", "info", "warning", "error"]),
-              default="info", show_default=True)  # fmt: skip
+)
+@click.option(
+    "--log-level",
+    type=click.Choice(["debug", "info", "warning", "error"]),
+    default="info",
+    show_default=True,
+)
 @click.option("--access-log/--no-access-log", default=True, show_default=True)
 def serve(
     host: str,

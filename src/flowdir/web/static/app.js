@@ -425,7 +425,7 @@
       const large = Math.abs(theta) > 180 ? 1 : 0;
       if (Math.abs(theta) >= 0.5) {
         svg.append(el("path", { d: `M0,0 L${at(s.zero, ra)} A${ra},${ra} 0 ${large} ${sweep(cw)} ${at(s.vector, ra)} Z`, class: "dial-angle" }));
-        const h = labelAt(s.half, ra + 16);
+        const h = labelAt(s.half, ra + 18);
         svg.append(el("text", { x: h[0], y: h[1], class: "dial-angle-label", "text-anchor": "middle", "dominant-baseline": "central" }, deg(theta, 1)));
       }
       const tip = 0.9 * R;
@@ -452,6 +452,7 @@
   }
 
   function reset() {
+    clearTimeout(timer);
     setValues(DEFAULTS);
     touched.clear();
     showErrors({}, true);

@@ -1,0 +1,337 @@
+"""The calculator page in real headless Chromium (Debian's /usr/bin/chromium via playwright).
+
+One `flowdir serve` process and one browser serve the whole module; each test gets a
+fresh page. Screenshots land in the test's tmp_path.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import select
+import subprocess
+import sys
+import time
+
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+VIEWPORT = {"width": 1280, "height": 1000}
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+if not os.path.exists(CHROMIUM):
+    pytest.skip(
+        f"{CHROMIUM} is absent: `make chromium` (part of `make test`) installs it",
+        allow_module_level=True,
+    )
+
+sync_api = pytest.importorskip("playwright.sync_api")
+expect = sync_api.expect
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """`flowdir serve` on a free loopback port (port 0; the port is read from its log)."""
+    data = tmp_path_factory.mktemp("data")
+    cmd = [sys.executable, "-m", "flowdir", "serve", "--port", "0", "--data-dir", str(data)]
+    proc = subprocess.Popen(
+        [*cmd, "--no-access-log", "--log-level", "info"],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+    )
+    url, log, deadline = None, [], time.monotonic() + 60
+    while url is None and time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stderr], [], [], 0.5)
+        if ready:
+            line = proc.stderr.readline()
+            if not line and proc.poll() is not None:
+                break
+            log.append(line)
+            m = re.search(r"running on (http://127\.0\.0\.1:\d+)", line)
+            url = m.group(1) if m else None
+    if url is None:
+        proc.kill()
+        pytest.fail("flowdir serve did not start:\n" + "".join(log))
+    yield url
+    proc.terminate()
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def shared_page(browser, server):
+    """One page for the module: loading plotly.min.js costs seconds on a busy 2-core box."""
+    context = browser.new_context(viewport=VIEWPORT)
+    context.grant_permissions(["clipboard-read", "clipboard-write"], origin=server)
+    pg = context.new_page()
+    pg.set_default_timeout(5000)
+    pg.problems = []  # console errors, page errors, requests that leave the server
+    pg.motion_posts = []
+    pg.on("console", lambda m: m.type == "error" and pg.problems.append(f"console: {m.text}"))
+    pg.on("pageerror", lambda e: pg.problems.append(f"page error: {e}"))
+
+    def on_request(req):
+        if not req.url.startswith(server):
+            pg.problems.append(f"request outside the server: {req.url}")
+        if req.url.endswith("/api/v1/motion"):
+            pg.motion_posts.append(req.post_data)
+
+    pg.on("request", on_request)
+    pg.goto(server + "/", wait_until="load", timeout=60_000)
+    assert pg.evaluate("typeof window.Plotly") == "object"
+    yield pg
+    context.close()
+
+
+@pytest.fixture
+def page(shared_page):
+    """The shared page, back to its defaults with Reset (which a test below checks)."""
+    pg = shared_page
+    pg.set_viewport_size(VIEWPORT)
+    pg.click("#reset")
+    pg.wait_for_timeout(250)  # let a debounced update of the last test run and be dropped
+    pg.click("#reset")
+    pg.problems.clear()
+    pg.motion_posts.clear()
+    return pg
+
+
+def text(page, sel):
+    return page.locator(sel).inner_text().strip()
+
+
+def number(page, sel):
+    """The first number shown in an element (typographic minus read as '-')."""
+    m = re.search(r"[−-]?\d+(?:\.\d+)?", text(page, sel))
+    assert m, f"{sel} shows no number: {text(page, sel)!r}"
+    return float(m.group(0).replace("−", "-"))
+
+
+def fill(page, **values):
+    ids = {"y_axis": "y-axis"}
+    for key, value in values.items():
+        sel = "#" + ids.get(key, key)
+        if page.locator(sel).evaluate("e => e.tagName") == "SELECT":
+            page.select_option(sel, value)
+        else:
+            page.fill(sel, value)
+
+
+def calculate(page, expect_direction=None):
+    page.click("#calculate")
+    if expect_direction:
+        shows(page, "#direction", expect_direction)
+
+
+def shows(page, sel, start):
+    """Wait until ``sel``'s text starts with ``start`` (the page's CSP forbids eval-based waits)."""
+    expect(page.locator(sel)).to_have_text(re.compile("^" + re.escape(start)))
+
+
+def visible_errors(page):
+    return [e.inner_text() for e in page.locator(".error").all() if e.is_visible()]
+
+
+def vector_end(page):
+    """Where the dial draws the motion vector's tip (SVG: x right, y down)."""
+    line = page.locator("#dial line.dial-vector")
+    return float(line.get_attribute("x2")), float(line.get_attribute("y2"))
+
+
+def zero_end(page):
+    line = page.locator("#dial line.dial-zero")
+    return float(line.get_attribute("x2")), float(line.get_attribute("y2"))
+
+
+# --- the worked examples ------------------------------------------------------------------
+
+
+def test_car_example(page, tmp_path):
+    fill(page, dx="15", dy="-8", dt="0.04")
+    calculate(page, "28.07°")
+    assert number(page, "#vx") == 375
+    assert number(page, "#vy") == -200
+    assert number(page, "#speed") == 425
+    assert text(page, "#direction-words").startswith("up and to the right")
+    assert "ENE" in text(page, "#direction-words")
+    # the dial: the vector points up and to the right on screen, at atan(8/15)
+    x, y = vector_end(page)
+    assert x > 0 and y < 0 and math.atan2(-y, x) == pytest.approx(math.atan2(8, 15), abs=1e-3)
+    zx, zy = zero_end(page)  # Horizontal (Right is 0°): 0° points right
+    assert zx > 0 and zy == 0
+    # plotly drew the chart
+    assert page.locator("#chart svg.main-svg").count() >= 1
+    assert page.locator("#chart .bars .point").count() == 3
+    assert "atan2(−Δy, Δx) = atan2(8, 15) = 28.07°" in text(page, "#formulas")
+    page.screenshot(path=tmp_path / "car.png", full_page=True)
+    assert page.problems == []
+
+
+def test_drone_example(page, tmp_path):
+    fill(page, dx="-10", dy="15", fps="30", reference="down-cw")
+    calculate(page, "33.69°")
+    assert number(page, "#vx") == -300
+    assert number(page, "#vy") == 450
+    assert number(page, "#speed") == pytest.approx(540.833, abs=1e-3)
+    assert text(page, "#direction-words").startswith("down and to the left")
+    assert "1/30 s = 0.0333333 s" in text(page, "#dt-hint")
+    x, y = vector_end(page)  # down and to the left on screen
+    assert x < 0 and y > 0 and math.atan2(-x, y) == pytest.approx(math.atan2(10, 15), abs=1e-3)
+    zx, zy = zero_end(page)  # Vertical (Down is 0°): 0° points down
+    assert zx == 0 and zy > 0
+    page.locator(".results").screenshot(path=tmp_path / "drone.png")
+    assert page.problems == []
+
+
+def test_the_seed_pages_minus_28_is_the_y_up_reading(page):
+    fill(page, dx="15", dy="-8", dt="0.04", y_axis="up")
+    calculate(page, "−28.07°")
+    assert text(page, "#direction-words").startswith("down and to the right")
+    x, y = vector_end(page)
+    assert x > 0 and y > 0  # with y up, dy = -8 is down on screen
+
+
+def test_uncertainty_shows_plus_minus(page):
+    fill(page, dx="15", dy="-8", dt="0.04", sigma="0.5")
+    calculate(page, "28.07°")
+    assert "± 1.69°" in text(page, "#direction")  # 0.5 / 17 rad
+    assert "± 12.5" in text(page, "#speed")  # 0.5 px / 0.04 s
+    assert "± 12.5" in text(page, "#vx")
+
+
+def test_zero_motion(page):
+    fill(page, dx="0", dy="0", dt="1")
+    calculate(page, "undefined")
+    assert text(page, "#direction") == "undefined — no motion"
+    assert page.locator("#dial line.dial-vector").count() == 0
+
+
+# --- buttons ------------------------------------------------------------------------------
+
+
+def test_reset(page):
+    fill(page, dx="15", dy="-8", dt="0.04", reference="up-cw", sigma="0.2")
+    calculate(page, "61.93°")
+    page.click("#reset")
+    for sel in ("#dx", "#dy", "#dt", "#fps", "#sigma"):
+        assert page.input_value(sel) == ""
+    assert page.input_value("#reference") == "right-ccw"
+    assert page.input_value("#y-axis") == "down"
+    assert text(page, "#direction") == "—"
+    assert text(page, "#vx") == "—" and text(page, "#speed") == "—"
+    assert page.locator("#chart svg.main-svg").count() == 0
+    assert visible_errors(page) == []
+
+
+def test_copy_results(page):
+    fill(page, dx="15", dy="-8", dt="0.04")
+    calculate(page, "28.07°")
+    page.click("#copy")
+    expect(page.locator("#copy-status")).to_contain_text("copied")
+    clip = page.evaluate("navigator.clipboard.readText()")
+    assert "Direction: 28.07°" in clip and "up and to the right" in clip
+    assert "Vx: 375 px/s" in clip and "Vy: -200 px/s" in clip and "Speed: 425 px/s" in clip
+    assert "Horizontal (Right is 0°)" in clip and "y-axis down" in clip
+
+
+def test_copy_before_calculating_says_so(page):
+    page.click("#copy")
+    assert "calculate first" in text(page, "#copy-status")
+
+
+def test_examples_buttons(page):
+    page.click("#example-drone")
+    shows(page, "#direction", "33.69°")
+    assert page.input_value("#fps") == "30" and page.input_value("#reference") == "down-cw"
+
+
+# --- validation -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "words"),
+    [
+        ("dt", "0", "greater than 0"),
+        ("dt", "-0.04", "negative"),
+        ("dt", "", "Enter Δt"),
+        ("dt", "soon", "not a number"),
+        ("dx", "", "Enter Δx"),
+        ("dx", "abc", "not a number"),
+        ("dy", "1..2", "not a number"),
+        ("fps", "0", "greater than 0"),
+        ("sigma", "-1", "negative"),
+    ],
+)
+def test_validation_messages(page, tmp_path, field, value, words):
+    values = {"dx": "15", "dy": "-8", "dt": "0.04", field: value}
+    if field == "fps":
+        values["dt"] = ""
+    fill(page, **values)
+    page.click("#calculate")
+    box = page.locator(f"#{field}-error")
+    box.wait_for(state="visible")
+    assert words in box.inner_text()
+    assert "error" in box.get_attribute("class")
+    assert page.get_attribute(f"#{field}", "aria-invalid") == "true"
+    assert text(page, "#direction") == "—" and text(page, "#vx") == "—"
+    assert page.motion_posts == []  # nothing the server would reject was sent
+    if field == "dt" and value == "0":
+        page.screenshot(path=tmp_path / "validation.png")
+    assert page.problems == []
+
+
+def test_server_refusal_is_shown_next_to_the_field(page):
+    """Numbers the page accepts but the calculator refuses: its message goes under the field."""
+    fill(page, dx="1.7e308", dy="1.7e308", dt="1")  # |d| overflows a double
+    page.click("#calculate")
+    box = page.locator("#dx-error")
+    box.wait_for(state="visible")
+    assert "too large" in box.inner_text()
+    assert text(page, "#direction") == "—"
+    assert len(page.motion_posts) == 1
+    # Chromium logs every 4xx fetch to the console; that one is expected here.
+    assert [p for p in page.problems if "status of 422" not in p] == []
+
+
+def test_results_update_as_you_type(page):
+    page.fill("#dx", "15")
+    page.fill("#dy", "-8")
+    page.fill("#dt", "0.04")  # no click
+    shows(page, "#direction", "28.07°")
+    page.fill("#dy", "8")
+    shows(page, "#direction", "−28.07°")
+    assert number(page, "#vy") == 200
+    page.select_option("#reference", "up-cw")
+    shows(page, "#direction", "118.07°")
+    page.fill("#fps", "25")  # typing a frame rate replaces Δt
+    shows(page, "#vx", "375")
+    assert page.input_value("#dt") == ""
+    assert visible_errors(page) == []
+
+
+def test_narrow_screen(page, tmp_path):
+    page.set_viewport_size({"width": 390, "height": 844})
+    fill(page, dx="-10", dy="15", fps="30", reference="down-cw")
+    calculate(page, "33.69°")
+    width = page.evaluate("document.documentElement.scrollWidth")
+    assert width <= 390, f"the page scrolls sideways ({width}px)"
+    page.screenshot(path=tmp_path / "narrow.png", full_page=True)
