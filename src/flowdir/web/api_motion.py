@@ -8,6 +8,7 @@ direction formula).
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Annotated, Any, Literal
 
@@ -135,19 +136,25 @@ def _component(u: float, name: str) -> tuple[int, str]:
     return sign, ("" if sign > 0 else "−") + name
 
 
+@functools.cache
+def _projection(reference: str, y_axis: str) -> tuple[tuple[str, int, int], ...]:
+    """For p (along 0°) and q (along +90°): (text, 0 for Δx or 1 for Δy, sign)."""
+    out = []
+    for angle in (0.0, 90.0):
+        ux, uy = motion.unit_vector(angle, reference=reference, y_axis=y_axis)
+        # The two unit vectors are axis-aligned: exactly one component is ±1.
+        (sign, text), index = (
+            (_component(ux, "Δx"), 0) if abs(ux) > 0.5 else (_component(uy, "Δy"), 1)
+        )
+        out.append((text, index, sign))
+    return tuple(out)
+
+
 def _direction_formula(reference: str, y_axis: str, dx: float, dy: float) -> dict[str, Any]:
     """θ = atan2(q, p): p is the displacement along 0°, q along +90° (as text and px)."""
     formula: dict[str, Any] = {}
-    for key, angle in (("p", 0.0), ("q", 90.0)):
-        ux, uy = motion.unit_vector(angle, reference=reference, y_axis=y_axis)
-        # The two unit vectors are axis-aligned: exactly one component is ±1.
-        if abs(ux) > 0.5:
-            sign, text = _component(ux, "Δx")
-            value = sign * dx
-        else:
-            sign, text = _component(uy, "Δy")
-            value = sign * dy
-        formula[key], formula[f"{key}_px"] = text, value + 0.0
+    for key, (text, index, sign) in zip("pq", _projection(reference, y_axis), strict=True):
+        formula[key], formula[f"{key}_px"] = text, sign * (dx, dy)[index] + 0.0
     return formula
 
 
@@ -156,13 +163,15 @@ def _unit(reference: str, angle: float) -> list[float]:
     return [round(float(ux), 12) + 0.0, round(float(uy), 12) + 0.0]
 
 
+@functools.cache
+def _reference_screen(reference: str) -> tuple[list[float], list[float], str]:
+    return _unit(reference, 0.0), _unit(reference, 90.0), motion.REFERENCES[reference].turn
+
+
 def reference_screen(reference: str) -> dict[str, Any]:
     """Where a reference's 0° and +90° point on screen (x right, y down, as in SVG)."""
-    return {
-        "zero": _unit(reference, 0.0),
-        "plus90": _unit(reference, 90.0),
-        "turn": motion.REFERENCES[reference].turn,
-    }
+    zero, plus90, turn = _reference_screen(reference)
+    return {"zero": list(zero), "plus90": list(plus90), "turn": turn}
 
 
 def _screen(reference: str, direction: float | None) -> dict[str, Any]:
@@ -205,7 +214,7 @@ def motion_answer(req: MotionRequest) -> dict[str, Any]:
             dt=None if step is None else float(step),
             fps=None if req.fps is None else float(req.fps),
             per_frame=m.per_frame,
-            length_px=float(motion.speed(req.dx, req.dy)),
+            length_px=float(m.speed) * (1.0 if step is None else float(step)),
             formula=_direction_formula(req.reference, req.y_axis, req.dx, req.dy),
             screen=_screen(req.reference, out["direction_deg"]),
         )
