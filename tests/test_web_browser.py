@@ -6,6 +6,7 @@ fresh page. Screenshots land in the test's tmp_path.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -286,6 +287,8 @@ def test_validation_messages(page, tmp_path, field, value, words):
     if field == "fps":
         values["dt"] = ""
     fill(page, **values)
+    page.wait_for_timeout(300)  # the live update of the last keystroke
+    posts = len(page.motion_posts)
     page.click("#calculate")
     box = page.locator(f"#{field}-error")
     box.wait_for(state="visible")
@@ -293,7 +296,9 @@ def test_validation_messages(page, tmp_path, field, value, words):
     assert "error" in box.get_attribute("class")
     assert page.get_attribute(f"#{field}", "aria-invalid") == "true"
     assert text(page, "#direction") == "—" and text(page, "#vx") == "—"
-    assert page.motion_posts == []  # nothing the server would reject was sent
+    assert len(page.motion_posts) == posts  # nothing the server would reject was sent
+    for body in map(json.loads, page.motion_posts):  # what was sent while typing was valid
+        assert body.get("dt", 1) > 0 and body.get("fps", 1) > 0 and body.get("sigma_px", 0) >= 0
     if field == "dt" and value == "0":
         page.screenshot(path=tmp_path / "validation.png")
     assert page.problems == []
@@ -314,6 +319,9 @@ def test_server_refusal_is_shown_next_to_the_field(page):
 
 def test_results_update_as_you_type(page):
     page.fill("#dx", "15")
+    page.fill("#dy", "-")  # a number on its way: no error yet, no result
+    page.wait_for_timeout(400)
+    assert visible_errors(page) == [] and text(page, "#direction") == "—"
     page.fill("#dy", "-8")
     page.fill("#dt", "0.04")  # no click
     shows(page, "#direction", "28.07°")

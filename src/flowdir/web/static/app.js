@@ -24,6 +24,8 @@
   const TEXT_INPUTS = ["dx", "dy", "dt", "fps", "sigma"];
   const HINTS = {};
   const NUMBER = /^[+-]?(\d+(\.\d*)?|\.\d+)(e[+-]?\d+)?$/i;
+  // What a number looks like while it is being typed ("-", "1.", "2e"): no error yet.
+  const TYPING = /^[+-]?\d*\.?\d*(e[+-]?)?$/i;
 
   let references = null; // from /api/v1/info: where each reference's 0° and +90° are on screen
   let last = null; // the last answer shown
@@ -31,6 +33,8 @@
   let inflight = null;
   let timer = null;
   const touched = new Set();
+  const left = new Set(); // fields the user has typed in and then left
+  let typing = new Set(); // fields whose text is an unfinished number
 
   // --- formatting -------------------------------------------------------------
 
@@ -67,7 +71,7 @@
     // Accept the typographic minus and a lone decimal comma people paste in.
     const t = raw.replace(/[\u2212\u2013]/g, "-").replace(/^([+-]?\d*),(\d+)$/, "$1.$2");
     if (t === "") return { empty: true, raw };
-    if (!NUMBER.test(t)) return { bad: true, raw };
+    if (!NUMBER.test(t)) return { bad: true, raw, typing: TYPING.test(t) };
     const value = Number(t);
     if (!Number.isFinite(value)) return { bad: true, raw };
     return { value, raw };
@@ -77,6 +81,8 @@
 
   function readForm() {
     const errors = {};
+    typing = new Set();
+    const mark = (id, p) => p.typing && typing.add(id);
     const body = {
       reference: $("reference").value,
       y_axis: $("y-axis").value,
@@ -87,9 +93,12 @@
       if (p.empty) errors[id] = `Enter ${what}`;
       else if (p.bad) errors[id] = notNumber(p, what);
       else body[id] = p.value;
+      mark(id, p);
     }
     const dt = parse("dt");
     const fps = parse("fps");
+    mark("dt", dt);
+    mark("fps", fps);
     if (dt.empty && fps.empty) {
       errors.dt = "Enter Δt in seconds, or the frame rate";
     } else if (!dt.empty && !fps.empty) {
@@ -106,6 +115,7 @@
       else body.fps = fps.value;
     }
     const sigma = parse("sigma");
+    mark("sigma", sigma);
     if (sigma.bad) errors.sigma = notNumber(sigma, "σ in pixels, or leave it empty");
     else if (!sigma.empty && sigma.value < 0) errors.sigma = "σ cannot be negative";
     else if (!sigma.empty) body.sigma_px = sigma.value;
@@ -116,12 +126,20 @@
     for (const id of [...TEXT_INPUTS, "reference", "y-axis", "range"]) {
       const box = $(`${id}-error`);
       // Untouched empty fields stay quiet while typing; Calculate shows everything.
-      const visible = id in errors && (all || touched.has(id) || (id === "dt" && touched.has("fps")));
+      const shown = all || touched.has(id) || (id === "dt" && touched.has("fps"));
+      const visible = id in errors && shown && (all || !typing.has(id) || left.has(id));
       box.textContent = visible ? errors[id] : "";
       box.hidden = !visible;
       $(id).setAttribute("aria-invalid", visible ? "true" : "false");
     }
     formError("");
+  }
+
+  function showError(id, message) {
+    const box = $(`${id}-error`);
+    box.textContent = message;
+    box.hidden = false;
+    $(id).setAttribute("aria-invalid", "true");
   }
 
   function formError(text) {
@@ -153,7 +171,7 @@
         signal: inflight.signal,
       });
       ok = r.ok;
-      answer = await r.json();
+      answer = await r.json().catch(() => ({ message: `The server answered ${r.status} ${r.statusText}.` }));
     } catch (err) {
       if (err.name === "AbortError" || mine !== seq) return;
       clearResults();
@@ -165,10 +183,7 @@
       clearResults();
       const id = INPUT_OF[answer.field];
       if (id) {
-        const box = $(`${id}-error`);
-        box.textContent = answer.message;
-        box.hidden = false;
-        $(id).setAttribute("aria-invalid", "true");
+        showError(id, answer.message);
       } else {
         formError(answer.message || "The server could not compute this.");
       }
@@ -455,6 +470,7 @@
     clearTimeout(timer);
     setValues(DEFAULTS);
     touched.clear();
+    left.clear();
     showErrors({}, true);
     $("copy-status").textContent = "";
     syncHints();
@@ -478,7 +494,11 @@
         later();
       });
       $(id).addEventListener("blur", () => {
-        if ($(id).value.trim() !== "") touched.add(id);
+        if ($(id).value.trim() === "") return;
+        touched.add(id);
+        left.add(id);
+        const { errors } = readForm(); // an unfinished number is an error once you leave it
+        if (errors[id]) showError(id, errors[id]);
       });
     }
     for (const id of ["reference", "y-axis", "range"]) {
