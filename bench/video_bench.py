@@ -1,0 +1,232 @@
+"""Video: accuracy on exact synthetic clips, throughput against a bare loop and motionflow.
+
+Builds three 640×480 clips whose motion is known exactly (analytic band-limited
+textures rendered at exactly moved coordinates, then H.264 at high quality):
+
+* ``texture`` — a texture filling the frame, moving (3.2, −1.7) px/frame;
+* ``object``  — a textured disc moving (2.5, 1.5) px/frame over a still textured background;
+* ``pan``     — the camera pans (the background moves (−4, 0) px/frame) while the disc
+  moves (+3, −1) px/frame on screen, i.e. (+7, −1) relative to the scene.
+
+Then, in one run:
+
+1. accuracy of ``flowdir video --method fast`` (direction error °, speed error %);
+2. throughput of ``flowdir video --method fast --out rows.csv`` end to end against a bare
+   loop (PyAV decode → gray → OpenCV DIS ultrafast), interleaved, whole processes;
+3. motionflow (pip package, its CLI, default Farneback, in its own venv because it
+   needs opencv-python-headless, which conflicts with our opencv-contrib): its frames/s
+   and the direction and speed of its flow (its library's estimator on the same pairs).
+
+Run:  .venv/bin/python bench/video_bench.py [--frames 300] [--repeats 3] [--no-motionflow]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+
+from flowdir import motion
+from flowdir.evaluate import Scene, Texture
+from flowdir.video import analyze_video
+
+FPS = 30
+SHAPE = (480, 640)
+CLIPS = {
+    # name: (object velocity, background pan, has background)
+    "texture": ((3.2, -1.7), (0.0, 0.0), False),
+    "object": ((2.5, 1.5), (0.0, 0.0), True),
+    "pan": ((3.0, -1.0), (-4.0, 0.0), True),
+}
+
+BARE = """
+import sys, time, av, cv2
+c = av.open(sys.argv[1]); s = c.streams.video[0]; s.thread_type = "AUTO"
+dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+prev = None; n = 0
+for f in c.decode(s):
+    g = f.to_ndarray(format="gray")
+    if prev is not None:
+        dis.calc(prev, g, None); n += 1
+    prev = g
+print(n)
+"""
+
+MF_FLOWS = """
+import json, sys, cv2, numpy as np
+from motionflow.methods import make_estimator
+est = make_estimator("farneback")
+cap = cv2.VideoCapture(sys.argv[1]); ok, prev = cap.read(); out = []
+while True:
+    ok, cur = cap.read()
+    if not ok: break
+    f = est(prev, cur)
+    mag = np.hypot(f[..., 0], f[..., 1])
+    out.append([float(f[..., 0].mean()), float(f[..., 1].mean()), float(np.median(mag))])
+    prev = cur
+print(json.dumps(out))
+"""
+
+
+def make_clip(path: Path, name: str, frames: int) -> Path:
+    (vel, pan, bg) = CLIPS[name]
+    fg = Texture.random(11, mean=140.0)
+    back = Texture.random(12, mean=110.0) if bg else None
+    scene = Scene(SHAPE, fg, back, vel, pan, radius=130.0, center=(200.0, 260.0))
+    tb = Fraction(1, 1000)
+    with av.open(str(path), "w") as c:
+        s = c.add_stream("libx264", rate=FPS)
+        s.width, s.height, s.pix_fmt = SHAPE[1], SHAPE[0], "yuv420p"
+        s.codec_context.time_base = s.time_base = tb
+        s.options = {"crf": "10", "preset": "veryfast"}
+        for k in range(frames):
+            g = np.clip(np.round(scene.frame(k)), 0, 255).astype(np.uint8)
+            f = av.VideoFrame.from_ndarray(np.dstack([g, g, g]), format="rgb24")
+            f.pts, f.time_base = round(k * 1000 / FPS), tb
+            for p in s.encode(f):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
+    return path
+
+
+def truth(name: str) -> dict[str, tuple[float, float]]:
+    """True (direction°, speed px/s) of what each clip's numbers should report."""
+    vel, pan, bg = CLIPS[name]
+
+    def ds(v):
+        return (float(motion.direction(*v)), math.hypot(*v) * FPS)
+
+    if name == "pan":
+        rel = (vel[0] - pan[0], vel[1] - pan[1])
+        return {"camera": ds(pan), "objects": ds(rel)}
+    return {"frame": ds(vel)}
+
+
+def accuracy(clips: dict[str, Path], method: str) -> list[tuple]:
+    rows = []
+    for name, path in clips.items():
+        res = analyze_video(path, method=method, camera="affine")
+        frame = [r for r in res.rows if r["scope"] == "frame"]
+        for what, (tdir, tspeed) in truth(name).items():
+            if what == "frame":
+                d = [r["direction_deg"] for r in frame]
+                s = [r["speed"] for r in frame]
+            elif what == "camera":
+                d = [r["camera_direction_deg"] for r in frame]
+                s = [r["camera_speed"] for r in frame]
+            else:
+                d = [r["object_direction_deg"] for r in frame]
+                s = [r["object_speed"] for r in frame]
+            derr = [abs(float(motion.angle_difference(x, tdir))) for x in d if x is not None]
+            serr = [abs(x / tspeed - 1) * 100 for x in s]
+            rows.append((name, what, tdir, tspeed, statistics.median(derr), max(derr),
+                         statistics.median(serr), max(serr)))
+    return rows
+
+
+def timed(cmd: list[str]) -> float:
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    return time.perf_counter() - t
+
+
+def motionflow_env(work: Path) -> Path | None:
+    venv = work / "motionflow-venv"
+    py = venv / "bin" / "python"
+    if not py.exists():
+        print("creating a venv for motionflow (pip install motionflow) …", flush=True)
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+        p = subprocess.run([str(py), "-m", "pip", "install", "-q", "motionflow"],
+                           capture_output=True, text=True)
+        if p.returncode != 0:
+            print(f"motionflow could not be installed: {p.stderr.strip()[-300:]}")
+            return None
+    return venv
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--method", default="fast")
+    ap.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "flowdir-bench")
+    ap.add_argument("--no-motionflow", action="store_true")
+    args = ap.parse_args()
+    work = args.workdir
+    work.mkdir(parents=True, exist_ok=True)
+    clips = {}
+    for name in CLIPS:
+        path = work / f"{name}-{args.frames}.mp4"
+        if not path.exists():
+            print(f"rendering {path.name} …", flush=True)
+            make_clip(path, name, args.frames)
+        clips[name] = path
+    pairs = args.frames - 1
+
+    print(f"\n## accuracy, method {args.method}, {SHAPE[1]}×{SHAPE[0]}, {pairs} pairs per clip\n")
+    print("| clip | what | true dir ° | true px/s | median dir err ° | max dir err ° "
+          "| median speed err % | max speed err % |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in accuracy(clips, args.method):
+        print(f"| {r[0]} | {r[1]} | {r[2]:.2f} | {r[3]:.1f} | {r[4]:.3f} | {r[5]:.3f} | "
+              f"{r[6]:.3f} | {r[7]:.3f} |")
+
+    clip = str(clips["texture"])
+    ours = [sys.executable, "-m", "flowdir", "video", clip, "--method", args.method,
+            "--out", str(work / "rows.csv"), "--quiet"]
+    bare = [sys.executable, "-c", BARE, clip]
+    t_ours, t_bare = [], []
+    timed(bare)  # warm the page cache and imports
+    for _ in range(args.repeats):
+        t_bare.append(timed(bare))
+        t_ours.append(timed(ours))
+    mb, mo = statistics.median(t_bare), statistics.median(t_ours)
+    print(f"\n## throughput, whole processes, median of {args.repeats} interleaved runs\n")
+    print("| command | s | pairs/s | ratio to bare loop |")
+    print("|---|---|---|---|")
+    print(f"| bare loop (PyAV + gray + DIS ultrafast) | {mb:.2f} | {pairs / mb:.1f} | 1.00 |")
+    print(f"| flowdir video --method {args.method} --out rows.csv | {mo:.2f} | {pairs / mo:.1f} "
+          f"| {mb / mo:.2f} |")
+
+    if args.no_motionflow:
+        return
+    venv = motionflow_env(work)
+    if venv is None:
+        return
+    mf = [str(venv / "bin" / "motionflow"), clip, "-o", str(work / "mf_out.mp4")]
+    t_mf = [timed(mf) for _ in range(max(1, args.repeats - 1))]
+    mm = statistics.median(t_mf)
+    p = subprocess.run([str(venv / "bin" / "python"), "-c", MF_FLOWS, clip],
+                       capture_output=True, text=True, check=True)
+    flows = json.loads(p.stdout)
+    tdir, tspeed = truth("texture")["frame"]
+    mf_d = [abs(float(motion.angle_difference(motion.direction(dx, dy), tdir)))
+            for dx, dy, _ in flows]
+    mf_s = [abs(m * FPS / tspeed - 1) * 100 for _, _, m in flows]
+    ours_res = analyze_video(clip, method=args.method)
+    od = [abs(float(motion.angle_difference(r["direction_deg"], tdir))) for r in ours_res.rows]
+    osp = [abs(r["speed"] / tspeed - 1) * 100 for r in ours_res.rows]
+    print("\n## against motionflow 0.1 (its CLI: Farneback + HSV video; its library's flow "
+          "for direction and speed)\n")
+    print("| tool | pairs/s | median dir err ° | median speed err % |")
+    print("|---|---|---|---|")
+    print(f"| motionflow CLI | {pairs / mm:.1f} | {statistics.median(mf_d):.3f} | "
+          f"{statistics.median(mf_s):.3f} |")
+    print(f"| flowdir video --method {args.method} | {pairs / mo:.1f} | "
+          f"{statistics.median(od):.3f} | {statistics.median(osp):.3f} |")
+    print(f"\nflowdir / motionflow frames per second: {mm / mo:.1f}×")
+
+
+if __name__ == "__main__":
+    main()
