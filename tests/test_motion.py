@@ -224,6 +224,35 @@ def test_uncertainty_closed_form():
     assert bool(m.determined)
 
 
+def test_velocity_component_uncertainty():
+    m = motion.compute(30, -40, dt=2.0, sigma_px=0.5, sigma_dt=0.01)
+    assert float(m.vx_sigma) == pytest.approx(math.hypot(0.25, 15 * 0.01 / 2))
+    assert float(m.vy_sigma) == pytest.approx(math.hypot(0.25, 20 * 0.01 / 2))
+    rng = np.random.default_rng(5)
+    n = 400_000
+    mc = motion.velocity(
+        30 + rng.normal(0, 0.5, n), -40 + rng.normal(0, 0.5, n), dt=2.0 + rng.normal(0, 0.01, n)
+    )
+    assert np.std(mc[0]) == pytest.approx(float(m.vx_sigma), rel=0.03)
+    assert np.std(mc[1]) == pytest.approx(float(m.vy_sigma), rel=0.03)
+
+
+def test_velocity_overflow_is_an_error():
+    with pytest.raises(FlowdirError, match="overflows"):
+        motion.compute(1e308, 1.0, dt=1e-300)
+
+
+def test_components_name_the_formula():
+    for ref in REFS:
+        for y in ("down", "up"):
+            p, q = motion.components(ref, y)
+            val = {"dx": 3.0, "dy": -7.0, "-dx": -3.0, "-dy": 7.0}
+            want = math.degrees(math.atan2(val[q], val[p]))
+            assert float(motion.direction(3.0, -7.0, reference=ref, y_axis=y)) == pytest.approx(
+                want
+            )
+
+
 def test_direction_not_determined_near_zero():
     m = motion.compute(0.3, 0.2, dt=1, sigma_px=0.5)
     assert not bool(m.determined)

@@ -22,6 +22,7 @@ Conventions
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -36,6 +37,7 @@ __all__ = [
     "Reference",
     "angle_difference",
     "compass",
+    "components",
     "compute",
     "convert",
     "describe",
@@ -111,6 +113,7 @@ def _reference(reference: str | Reference) -> Reference:
     return REFERENCES[_choice("reference", reference, list(REFERENCES))]
 
 
+@functools.lru_cache(maxsize=32)
 def _projection(ref: Reference, y_axis: str) -> tuple[tuple[int, int], tuple[int, int]]:
     """How (p, q) — the components along 0° and along +90° — are taken from (dx, dy).
 
@@ -127,11 +130,36 @@ def _projection(ref: Reference, y_axis: str) -> tuple[tuple[int, int], tuple[int
     return pick(zx, zu), pick(tx, tu)
 
 
+def components(reference: str = "right-ccw", y_axis: YAxis = "down") -> tuple[str, str]:
+    """The two components a reference reads from (dx, dy): direction = atan2(q, p).
+
+    ``p`` is the displacement along the reference's 0° and ``q`` along its +90°,
+    written in terms of ``dx`` and ``dy`` (for showing the formula to people).
+
+    Examples
+    --------
+    >>> components("right-ccw"), components("down-cw"), components("right-ccw", "up")
+    (('dx', '-dy'), ('dy', '-dx'), ('dx', 'dy'))
+    """
+    ref = _reference(reference)
+    (pi, ps), (qi, qs) = _projection(ref, _choice("y_axis", y_axis, Y_AXES))
+    names = ("dx", "dy")
+    return (("" if ps > 0 else "-") + names[pi], ("" if qs > 0 else "-") + names[qi])
+
+
 # --- validation ----------------------------------------------------------------
 
 
 def _finite_positive(name: str, value: ArrayLike, unit: str) -> NDArray[np.float64] | float:
-    arr = np.asarray(value, dtype=np.float64)
+    if _plain(value):
+        v = float(value)
+        if not (math.isfinite(v) and v > 0):
+            raise FlowdirError(f"{name} must be a finite number > 0 {unit}; got {v}")
+        return v
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise FlowdirError(f"{name} must be a number > 0 {unit}; got {value!r}") from None
     if arr.size == 0:
         raise FlowdirError(f"{name} is empty")
     bad = ~np.isfinite(arr) | (arr <= 0)
@@ -221,6 +249,7 @@ def _non_finite(
 
 # --- the kernel ----------------------------------------------------------------
 
+_SPEED_OVERFLOW = "the speed overflows the float type: the displacement is too large for dt"
 _CHUNK = 1 << 14  # elements per block: keeps every temporary in L1/L2 cache
 
 
@@ -284,6 +313,8 @@ def polar(
     units = _choice("units", units, UNITS)
     floor = _check_floor(noise_floor)
     step = resolve_dt(dt, fps)
+    if _plain(dx) and _plain(dy) and (step is None or isinstance(step, float)):
+        return _polar_one(float(dx), float(dy), step, ref, y_axis, angle_range, units, floor)
     shape, dtype, fx, fy = _displacements(dx, dy, step)
     inv_dt = None if step is None else 1.0 / np.asarray(step, dtype=np.float64)
     inv_dt = _per_element(inv_dt if inv_dt is None or inv_dt.ndim else float(inv_dt), shape)
@@ -326,9 +357,62 @@ def polar(
         np.logical_not(m, out=w)
         np.copyto(d, np.nan, where=w)
         if inv_dt is not None:
-            np.multiply(s, inv_dt if np.ndim(inv_dt) == 0 else inv_dt[lo:hi], out=s)
+            with np.errstate(over="ignore"):
+                np.multiply(s, inv_dt if np.ndim(inv_dt) == 0 else inv_dt[lo:hi], out=s)
+            if not np.isfinite(s).all():
+                raise FlowdirError(_SPEED_OVERFLOW)
 
     return spd.reshape(shape)[()], ang.reshape(shape)[()], mov.reshape(shape)[()]
+
+
+def _plain(v: Any) -> bool:
+    """A Python int or float (not bool, not numpy): the one-vector fast path applies."""
+    return type(v) in (int, float)
+
+
+def _polar_one(
+    x: float,
+    y: float,
+    step: float | None,
+    ref: Reference,
+    y_axis: str,
+    angle_range: str,
+    units: str,
+    floor: float,
+) -> tuple[Any, Any, Any]:
+    """:func:`polar` for one vector: the same operations on numpy float64 scalars, without
+    the array machinery (a web request computes one vector)."""
+    (pi, ps), (qi, qs) = _projection(ref, y_axis)
+    src = (np.float64(x), np.float64(y))
+    p = src[pi] if ps > 0 else -src[pi]
+    q = src[qi] if qs > 0 else -src[qi]
+    s = np.hypot(p, q)
+    if not np.isfinite(s):
+        names = ("dx", "dy")
+        for name, v in zip(names, (x, y), strict=True):
+            if not math.isfinite(v):
+                raise FlowdirError(f"{name} must be finite; got {v}")
+        raise FlowdirError("dx and dy are too large: their length overflows the float type")
+    moving = s > floor
+    half = 180.0 if units == "deg" else math.pi
+    d = np.arctan2(q, p)
+    if units == "deg":
+        d = d * (180.0 / math.pi)
+    if d <= -half:
+        d = np.float64(half)
+    if angle_range == "unsigned":
+        if d < 0:
+            d = d + 2 * half
+        if d >= 2 * half:
+            d = np.float64(0.0)
+    if not moving:
+        d = np.float64(np.nan)
+    if step is not None:
+        with np.errstate(over="ignore"):
+            s = s * (1.0 / step)
+        if not np.isfinite(s):
+            raise FlowdirError(_SPEED_OVERFLOW)
+    return s, d, np.bool_(moving)
 
 
 def direction(
@@ -395,6 +479,17 @@ def velocity(
     (375.0, -200.0)
     """
     step = resolve_dt(dt, fps)
+    if _plain(dx) and _plain(dy) and (step is None or isinstance(step, float)):
+        v = [np.float64(dx), np.float64(dy)]
+        for name, c in zip(("dx", "dy"), v, strict=True):
+            if not np.isfinite(c):
+                raise FlowdirError(f"{name} must be finite; got {c}")
+        if step is not None:
+            with np.errstate(over="ignore"):
+                v = [c / step for c in v]
+        if not (np.isfinite(v[0]) and np.isfinite(v[1])):
+            raise FlowdirError(_SPEED_OVERFLOW)
+        return v[0], v[1]
     shape, dtype, fx, fy = _displacements(dx, dy, step)
     for name, arr in (("dx", fx), ("dy", fy)):
         if not np.isfinite(arr).all():
@@ -402,9 +497,12 @@ def velocity(
     if step is None:
         return fx.copy().reshape(shape)[()], fy.copy().reshape(shape)[()]
     step = _per_element(step, shape)
-    return (fx / step).astype(dtype, copy=False).reshape(shape)[()], (fy / step).astype(
-        dtype, copy=False
-    ).reshape(shape)[()]
+    with np.errstate(over="ignore"):
+        vx = (fx / step).astype(dtype, copy=False)
+        vy = (fy / step).astype(dtype, copy=False)
+    if not (np.isfinite(vx).all() and np.isfinite(vy).all()):
+        raise FlowdirError(_SPEED_OVERFLOW)
+    return vx.reshape(shape)[()], vy.reshape(shape)[()]
 
 
 # --- the whole calculation -------------------------------------------------------
@@ -420,7 +518,8 @@ class Motion:
     speed : |v| in ``speed_unit``.
     direction : angle under ``reference`` in ``units``; NaN where not moving.
     moving : True where the displacement is longer than the noise floor.
-    direction_sigma, speed_sigma : first-order 1σ uncertainties (None without σ).
+    direction_sigma, speed_sigma, vx_sigma, vy_sigma : first-order 1σ uncertainties
+        (None without σ).
     determined : True where the displacement is at least ``DETERMINED_SNR`` σ
         long, so the direction means something (None without σ).
     """
@@ -438,6 +537,8 @@ class Motion:
     direction_sigma: Any = None
     speed_sigma: Any = None
     determined: Any = None
+    vx_sigma: Any = None
+    vy_sigma: Any = None
 
     @property
     def speed_unit(self) -> str:
@@ -478,6 +579,8 @@ class Motion:
         }
         if self.speed_sigma is not None:
             out["speed_sigma"] = num(self.speed_sigma)
+            out["vx_sigma"] = num(self.vx_sigma)
+            out["vy_sigma"] = num(self.vy_sigma)
             out["direction_sigma_deg"] = num(to_degrees(self.direction_sigma, self.units))
             out["direction_determined"] = bool(self.determined)
         return out
@@ -520,7 +623,8 @@ def compute(
     Notes
     -----
     First-order propagation: with ``d = |(dx, dy)|`` and ``v = d / dt``,
-    ``σ_v² = (σ_px / dt)² + (v σ_dt / dt)²`` and ``σ_θ = σ_px / d`` (radians);
+    ``σ_v² = (σ_px / dt)² + (v σ_dt / dt)²``, likewise ``σ_vx`` with ``vx`` for
+    ``v``, and ``σ_θ = σ_px / d`` (radians);
     the direction does not depend on dt. ``determined`` is ``d ≥ 3 σ_px``.
 
     Examples
@@ -545,7 +649,7 @@ def compute(
         noise_floor=noise_floor,
     )
     vx, vy = velocity(dx, dy, dt=step)
-    sig_d = sig_v = det = None
+    sig_d = sig_v = det = sig_vx = sig_vy = None
     if sigma_px is not None:
         sp = _nonnegative("sigma_px", sigma_px)
         st = 0.0 if sigma_dt is None else _nonnegative("sigma_dt", sigma_dt)
@@ -555,11 +659,15 @@ def compute(
         with np.errstate(divide="ignore", invalid="ignore"):
             sig_theta = np.where(np.asarray(mov), sp / length, np.nan)
             sig_v = np.hypot(sp / step_, np.asarray(spd) * st / step_)
+            sig_vx = np.hypot(sp / step_, np.asarray(vx) * st / step_)
+            sig_vy = np.hypot(sp / step_, np.asarray(vy) * st / step_)
         sig_d = sig_theta * (180.0 / math.pi) if units == "deg" else sig_theta
         det = np.asarray(mov) & (length >= DETERMINED_SNR * np.asarray(sp))
         sig_d = np.asarray(sig_d, dtype)[()]
         sig_v = np.asarray(sig_v, dtype)[()]
         det = np.asarray(det)[()]
+        sig_vx = np.asarray(sig_vx, dtype)[()]
+        sig_vy = np.asarray(sig_vy, dtype)[()]
     return Motion(
         vx=vx,
         vy=vy,
@@ -574,6 +682,8 @@ def compute(
         direction_sigma=sig_d,
         speed_sigma=sig_v,
         determined=det,
+        vx_sigma=sig_vx,
+        vy_sigma=sig_vy,
     )
 
 
@@ -609,6 +719,10 @@ def _screen_deg(direction: ArrayLike, ref: Reference, units: str) -> Any:
 
 
 def _wrap(deg: Any, angle_range: str) -> Any:
+    if np.ndim(deg) == 0:  # one angle: plain float arithmetic, same result as below
+        x = float(deg) % 360.0
+        x = 0.0 if x >= 360.0 else x
+        return np.float64(x - 360.0 if angle_range == "signed" and x > 180.0 else x)
     out = np.mod(deg, 360.0)
     out = np.where(out >= 360.0, 0.0, out)
     if angle_range == "signed":
@@ -714,6 +828,20 @@ def compass(
     """
     if points not in (8, 16):
         raise FlowdirError(f"points={points!r} is not allowed; choose one of: 8, 16")
+    if np.ndim(angle) == 0:
+        b = float(
+            convert(
+                angle,
+                from_reference=_reference(reference).name,
+                to_reference="up-cw",
+                units=units,
+                angle_range="unsigned",
+            )
+        )
+        b = float(to_degrees(b, units))
+        if not math.isfinite(b):
+            return ""
+        return _COMPASS16[:: 16 // points][int(np.round(b / (360 / points))) % points]
     bearing = np.asarray(
         convert(
             angle,
