@@ -36,7 +36,7 @@ with warnings.catch_warnings():
 ROWS = [{"t": 0.0, "vx": 1.5, "moving": True}, {"t": 0.04, "vx": -2.0, "note": "a,b"}]
 
 
-def quick(path, *, progress, cancel, **options):
+def quick(path, *, progress, cancel, outdir, filename, **options):
     """A runner that reads its file, reports progress and returns a known result."""
     size = Path(path).stat().st_size
     progress(0.5, "halfway")
@@ -105,6 +105,7 @@ def test_runner_may_return_any_object_with_summary_rows_events(store):
         (lambda path, **_: (_ for _ in ()).throw(ValueError("no frames in clip")), "no frames"),
         (lambda path, **_: 42, "int, which has no summary/rows/events"),
         (lambda path, *, progress, cancel: None, "unexpected keyword argument"),
+        (lambda path, **_: JobResult({"path": Path("x")}, [], []), "cannot be stored"),
     ],
 )
 def test_a_failing_runner_fails_the_job_with_its_reason(store, runner, reason):
@@ -526,40 +527,6 @@ def test_progress_as_server_sent_events(api):
     assert any(e[1]["state"] == "running" and e[1]["message"] == "half" for e in events)
 
 
-def test_default_runner_says_video_analysis_is_unavailable(tmp_path, monkeypatch):
-    import flowdir
-
-    monkeypatch.delattr(flowdir, "analyze_video", raising=False)
-    with TestClient(create_app(data_dir=tmp_path / "data")) as c:
-        r = post_file(c)
-        assert r.status_code == 503
-        assert r.json()["message"] == "video analysis not available in this build"
-        assert c.get("/api/v1/info").json()["video_analysis"] is False
-    assert list((tmp_path / "data" / "uploads").iterdir()) == []
-
-
-def test_default_runner_calls_flowdir_analyze_video(tmp_path, monkeypatch):
-    import flowdir
-
-    seen = {}
-
-    analysis = types.SimpleNamespace(summary={"frames": 2}, rows=[{"frame": 0}], events=[])
-
-    def analyze_video(path, *, progress, cancel, **options):
-        seen.update(path=Path(path), options=options, cancel=cancel)
-        progress(1.0, "done")
-        return analysis
-
-    monkeypatch.setattr(flowdir, "analyze_video", analyze_video, raising=False)
-    with TestClient(create_app(data_dir=tmp_path / "data")) as c:
-        job = post_file(c, options='{"method": "farneback"}').json()
-        assert wait_state(c, job["id"])["state"] == "succeeded"
-        assert c.get(f"/api/v1/jobs/{job['id']}/results").json()["rows"] == analysis.rows
-    assert seen["options"] == {"method": "farneback"}
-    assert seen["path"].parent == tmp_path / "data" / "uploads"
-    assert isinstance(seen["cancel"], threading.Event)
-
-
 def test_upload_limit_stops_reading_at_the_limit():
     """The middleware counts body chunks as the app reads them and stops at the limit."""
     import asyncio
@@ -586,7 +553,7 @@ def test_upload_limit_stops_reading_at_the_limit():
 
     scope = {"type": "http", "path": "/api/v1/jobs", "method": "POST", "headers": []}
     with pytest.raises(ApiError) as err:
-        asyncio.run(_UploadLimit(app, "/api/v1/jobs", 10_500, "too big")(scope, receive, None))
+        asyncio.run(_UploadLimit(app, {"/api/v1/jobs": 10_500}, "too big")(scope, receive, None))
     assert err.value.status == 413 and read == 10_000
 
 

@@ -1,4 +1,4 @@
-"""``/api/v1/jobs``: upload a file, follow the job, fetch or cancel it.
+"""``/api/v1/jobs``: upload a file (or name a stored upload), follow the job, fetch or cancel it.
 
 The app keeps its :class:`~flowdir.web.jobs.JobManager` in ``app.state.jobs``
 and the upload limit (MiB) in ``app.state.max_upload_mb``.
@@ -18,18 +18,22 @@ from typing import Any, Literal
 
 from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse, StreamingResponse
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from starlette.datastructures import UploadFile
 
+from ..motion import FlowdirError
+from . import api_uploads
 from .errors import ApiError
-from .jobs import Job, JobManager, QueueFull, runner_unavailable
+from .jobs import Job, JobManager, QueueFull
+from .options import OptionError
 
 __all__ = ["router"]
 
 router = APIRouter(prefix="/api/v1/jobs", tags=["jobs"])
 
 _SUFFIX = re.compile(r"^\.[a-z0-9]{1,8}$")
-_RESERVED_OPTIONS = {"path", "progress", "cancel"}
+_FILE = re.compile(r"^[a-z0-9_-]{1,40}\.[a-z0-9]{1,5}$")
+_RESERVED_OPTIONS = {"path", "progress", "cancel", "outdir", "filename"}
 _SSE_POLL_S = 0.25
 _SSE_KEEPALIVE_S = 15.0
 
@@ -40,12 +44,21 @@ _UPLOAD_BODY = {
             "multipart/form-data": {
                 "schema": {
                     "type": "object",
-                    "required": ["file"],
                     "properties": {
-                        "file": {"type": "string", "format": "binary"},
+                        "file": {
+                            "type": "string",
+                            "format": "binary",
+                            "description": "The video (or give `upload`)",
+                        },
+                        "upload": {
+                            "type": "string",
+                            "description": "Instead of `file`: the id of a stored upload "
+                            "(POST /api/v1/uploads), or `sample` for the built-in clip",
+                        },
                         "options": {
                             "type": "string",
-                            "description": "JSON object of keyword options for the analysis",
+                            "description": "JSON object of options for the analysis "
+                            '(docs/web.md), e.g. {"method": "fast", "expect": "90±30"}',
                         },
                     },
                 }
@@ -89,6 +102,19 @@ def _options(text: Any) -> dict[str, Any]:
     return value
 
 
+def _checked(manager: JobManager, options: dict[str, Any]) -> dict[str, Any]:
+    """The runner's verdict on the options (runners without ``check_options`` take any)."""
+    check = getattr(manager.runner, "check_options", None)
+    if check is None:
+        return options
+    try:
+        return check(options)
+    except OptionError as exc:
+        raise ApiError(422, str(exc), exc.field) from None
+    except FlowdirError as exc:
+        raise ApiError(422, str(exc), "options") from None
+
+
 @router.post(
     "",
     status_code=202,
@@ -103,35 +129,59 @@ def _options(text: Any) -> dict[str, Any]:
 )
 async def create_job(request: Request) -> JSONResponse:
     manager = _manager(request)
-    reason = runner_unavailable(manager.runner)
-    if reason:
-        raise ApiError(503, reason)
     try:  # before reading the body: refuse early rather than after a long upload
         manager.check_capacity()
     except QueueFull as exc:
         raise ApiError(429, str(exc)) from None
-    limit = int(request.app.state.max_upload_mb * 2**20)
+    stored = None
     async with request.form(max_files=1, max_fields=8) as form:
-        upload = form.get("file")
-        if not isinstance(upload, UploadFile):
-            raise ApiError(422, "file is required (a multipart upload field named 'file')", "file")
-        if upload.size is not None and upload.size > limit:
-            raise ApiError(413, too_large(request.app.state.max_upload_mb), "file")
-        if not upload.size:
-            raise ApiError(422, "file is empty", "file")
-        options = _options(form.get("options"))
-        filename = _clean_name(upload.filename)
-        suffix = PurePath(filename).suffix.lower()
-        dest = manager.store.new_upload_path(suffix if _SUFFIX.match(suffix) else "")
-        await run_in_threadpool(_save, upload, dest)
+        upload, ref = form.get("file"), form.get("upload")
+        options = _checked(manager, _options(form.get("options")))
+        if isinstance(upload, UploadFile) and ref:
+            raise ApiError(422, "give file or upload, not both", "upload")
+        if ref:
+            if not isinstance(ref, str):
+                raise ApiError(422, "upload is the id of a stored upload, not a file", "upload")
+            if ref == api_uploads.SAMPLE_ID:
+                filename = api_uploads.SAMPLE_NAME
+                dest = manager.store.new_upload_path(".mp4")
+                await run_in_threadpool(shutil.copyfile, api_uploads.sample_path(), dest)
+            else:
+                stored = api_uploads.stored(request, ref)
+                dest, filename = manager.store.upload_path(stored), stored.filename
+        else:
+            dest, filename = await save_upload(request, upload, "file")
     try:
-        job = manager.submit(dest, filename=filename, options=options)
+        job = manager.submit(
+            dest, filename=filename, options=options, from_upload=stored and stored.id
+        )
     except QueueFull as exc:
-        dest.unlink(missing_ok=True)
+        if stored is None:
+            dest.unlink(missing_ok=True)
         raise ApiError(429, str(exc)) from None
+    except KeyError:
+        raise ApiError(404, api_uploads.gone(ref), "upload") from None
     return JSONResponse(
         job.to_dict(), status_code=202, headers={"Location": f"/api/v1/jobs/{job.id}"}
     )
+
+
+async def save_upload(request: Request, upload: Any, field: str) -> tuple[Any, str]:
+    """Check a multipart file and store it in ``uploads/`` under a generated name."""
+    limit = int(request.app.state.max_upload_mb * 2**20)
+    if not isinstance(upload, UploadFile):
+        raise ApiError(
+            422, f"{field} is required (a multipart upload field named {field!r})", field
+        )
+    if upload.size is not None and upload.size > limit:
+        raise ApiError(413, too_large(request.app.state.max_upload_mb), field)
+    if not upload.size:
+        raise ApiError(422, f"{field} is empty", field)
+    filename = _clean_name(upload.filename)
+    suffix = PurePath(filename).suffix.lower()
+    dest = _manager(request).store.new_upload_path(suffix if _SUFFIX.match(suffix) else "")
+    await run_in_threadpool(_save, upload, dest)
+    return dest, filename
 
 
 def too_large(mb: float) -> str:
@@ -208,7 +258,8 @@ async def job_results(
         else:
             why = f"job {job_id} is {job.state} ({job.progress:.0%}); results come when it is done"
         raise ApiError(409, why, "job_id")
-    result = await run_in_threadpool(_manager(request).store.result, job_id)
+    store = _manager(request).store
+    result = await run_in_threadpool(store.result, job_id)
     if result is None:
         raise ApiError(404, f"job {job_id} has no stored results", "job_id")
     if format == "csv":
@@ -217,14 +268,37 @@ async def job_results(
             media_type="text/csv; charset=utf-8",
             headers={"Content-Disposition": f'attachment; filename="flowdir-{job_id}.csv"'},
         )
+    folder = store.files_dir(job_id)
+    files = (
+        sorted(p.name for p in folder.iterdir() if _FILE.match(p.name)) if folder.is_dir() else []
+    )
     return JSONResponse(
         {
             "job": job.to_dict(),
             "summary": result.summary,
             "rows": result.rows,
             "events": result.events,
+            "files": {name: f"/api/v1/jobs/{job_id}/files/{name}" for name in files},
         }
     )
+
+
+@router.get(
+    "/{job_id}/files/{name}",
+    summary="A file a finished job wrote (timeline.png, annotated.mp4, color.png, …)",
+    response_class=FileResponse,
+    responses={200: {"content": {"image/png": {}, "video/mp4": {}}}},
+)
+async def job_file(request: Request, job_id: str, name: str) -> FileResponse:
+    job = _job(request, job_id)
+    path = _manager(request).store.files_dir(job_id) / name
+    if not _FILE.match(name) or not path.is_file():
+        raise ApiError(404, f"job {job_id} has no file {name!r}", "name")
+    if not job.done:
+        raise ApiError(
+            409, f"job {job_id} is {job.state}; its files come when it is done", "job_id"
+        )
+    return FileResponse(path, headers={"Cache-Control": "private, max-age=3600"})
 
 
 def _csv(rows: list[dict[str, Any]]) -> Iterator[str]:

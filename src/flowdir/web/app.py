@@ -1,7 +1,8 @@
-"""The FastAPI app: the calculator page, its static files and the JSON API.
+"""The FastAPI app: the calculator and analysis pages, their static files and the JSON API.
 
-Everything the page loads is served from here (plotly.min.js from the installed
-plotly package), so it works offline.
+Everything a page loads is served from here — plotly.min.js from the installed
+plotly package, Swagger UI and ReDoc (``/docs``, ``/redoc``) from the installed
+fastapi-offline package — so it all works offline.
 """
 
 from __future__ import annotations
@@ -13,17 +14,20 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
+import anyio
 from fastapi import FastAPI
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .. import motion
-from . import api_jobs, api_motion
+from . import api_flow, api_jobs, api_motion, api_uploads
 from .errors import ApiError, error_body, install_handlers
-from .jobs import JobManager, JobStore, analyze_video_runner, default_data_dir, runner_unavailable
+from .jobs import JobManager, JobStore, default_data_dir
+from .video_job import analyze_video_runner
 
-__all__ = ["DEFAULT_MAX_UPLOAD_MB", "create_app", "plotly_js_path"]
+__all__ = ["DEFAULT_MAX_UPLOAD_MB", "DOCS_STATIC", "create_app", "plotly_js_path"]
 
 STATIC = Path(__file__).with_name("static")
 DEFAULT_MAX_UPLOAD_MB = 1024
@@ -35,6 +39,9 @@ _CSP = (
     "base-uri 'none'; frame-ancestors 'none'; form-action 'self'"
 )
 _PAGE_HEADERS = {"Content-Security-Policy": _CSP, "X-Content-Type-Options": "nosniff"}
+#: Where /docs and /redoc load Swagger UI's and ReDoc's files from.
+DOCS_STATIC = "/static/docs"
+_UPLOADS = {"/api/v1/jobs": 1, "/api/v1/uploads": 1, "/api/v1/flow": 2}  # files per request
 
 
 def plotly_js_path() -> Path:
@@ -46,17 +53,18 @@ def plotly_js_path() -> Path:
 
 
 class _UploadLimit:
-    """Refuse request bodies over ``limit`` bytes on ``path`` with 413, even when chunked."""
+    """Refuse request bodies over ``limits[path]`` bytes with 413, even when chunked."""
 
-    def __init__(self, app: ASGIApp, path: str, limit: int, message: str) -> None:
-        self.app, self.path, self.limit, self.message = app, path, limit, message
+    def __init__(self, app: ASGIApp, limits: dict[str, int], message: str) -> None:
+        self.app, self.limits, self.message = app, limits, message
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope["path"] != self.path or scope["method"] != "POST":
+        limit = self.limits.get(scope["path"]) if scope["type"] == "http" else None
+        if limit is None or scope["method"] != "POST":
             await self.app(scope, receive, send)
             return
         for name, value in scope["headers"]:
-            if name == b"content-length" and value.isdigit() and int(value) > self.limit:
+            if name == b"content-length" and value.isdigit() and int(value) > limit:
                 await self._refuse(scope, receive, send)
                 return
         seen = 0
@@ -65,7 +73,7 @@ class _UploadLimit:
             nonlocal seen
             message = await receive()
             seen += len(message.get("body", b""))
-            if seen > self.limit:
+            if seen > limit:
                 raise ApiError(413, self.message, "file")
             return message
 
@@ -89,6 +97,7 @@ def create_app(
     job_workers: int = 1,
     max_waiting_jobs: int = 16,
     keep_days: float = 7.0,
+    flow_workers: int = 2,
 ) -> FastAPI:
     """The flowdir web app.
 
@@ -98,15 +107,17 @@ def create_app(
         Where jobs, results and uploads are kept (default: :func:`default_data_dir`).
     runner : callable, optional
         What a job runs (see :class:`flowdir.web.jobs.Runner`); default
-        :func:`~flowdir.web.jobs.analyze_video_runner`.
+        :func:`~flowdir.web.video_job.analyze_video_runner`.
     max_upload_mb : float
-        Largest upload accepted by ``POST /api/v1/jobs``, MiB.
+        Largest upload accepted (a video, or the two images of ``/api/v1/flow``), MiB.
     job_workers : int
         Jobs that run at once; more wait in a queue.
     max_waiting_jobs : int
         Jobs that may wait before uploads are refused with 429.
     keep_days : float
         Finished jobs, their results and uploads are deleted after this many days.
+    flow_workers : int
+        Image pairs of ``POST /api/v1/flow`` computed at once; more wait.
     """
     store = JobStore(default_data_dir() if data_dir is None else data_dir)
     jobs = JobManager(
@@ -126,23 +137,27 @@ def create_app(
             jobs.shutdown()
             store.close()
 
-    app = FastAPI(
+    app = FastAPIOffline(  # FastAPI, with /docs and /redoc served from local files
         title="flowdir",
         summary="Which way things move and how fast: direction, velocity and speed.",
         version=_version(),
         lifespan=lifespan,
+        static_url=DOCS_STATIC,
+        favicon_url="/static/favicon.svg",
     )
     limit = int(max_upload_mb * 2**20)
     app.state.jobs = jobs
     app.state.max_upload_mb = max_upload_mb
+    app.state.flow_limiter = anyio.CapacityLimiter(flow_workers)
     app.add_middleware(
         _UploadLimit,
-        path="/api/v1/jobs",
-        limit=limit + _FORM_SLACK,
+        limits={path: n * limit + _FORM_SLACK for path, n in _UPLOADS.items()},
         message=api_jobs.too_large(max_upload_mb),
     )
     install_handlers(app)
     app.include_router(api_motion.router)
+    app.include_router(api_flow.router)
+    app.include_router(api_uploads.router)
     app.include_router(api_jobs.router)
 
     @app.get("/api/v1/info", tags=["calculator"], summary="What this server offers")
@@ -155,7 +170,7 @@ def create_app(
             },
             "y_axes": list(motion.Y_AXES),
             "ranges": list(motion.ANGLE_RANGES),
-            "video_analysis": runner_unavailable(jobs.runner) is None,
+            "methods": _methods(),
             "max_upload_bytes": limit,
         }
 
@@ -165,12 +180,34 @@ def create_app(
     async def index() -> FileResponse:
         return FileResponse(STATIC / "index.html", headers=_PAGE_HEADERS)
 
+    @app.get("/analyze", include_in_schema=False)
+    async def analyze() -> FileResponse:
+        return FileResponse(STATIC / "analyze.html", headers=_PAGE_HEADERS)
+
     @app.get("/static/vendor/plotly.min.js", include_in_schema=False)
     async def plotly() -> FileResponse:
         return FileResponse(plotly_js, media_type="text/javascript")
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     return app
+
+
+def _methods() -> list[dict[str, Any]]:
+    """The registered methods, presets first, with their stored measurements."""
+    from ..estimators import measured, methods
+
+    out = []
+    for m in methods():
+        row = measured(m.name)
+        out.append(
+            {
+                "name": m.name,
+                "summary": m.summary,
+                "family": m.family,
+                "measured": None if row is None else {"epe": row.epe, "ae": row.ae, "ms": row.ms},
+            }
+        )
+    return out
 
 
 def _version() -> str:

@@ -1,10 +1,16 @@
 """Background jobs kept in SQLite, so that they outlive the server process.
 
-A job is one uploaded file handed to a *runner* (for video: the default
-:func:`analyze_video_runner`). :class:`JobStore` persists jobs, their results
-and their uploads under one data directory; :class:`JobManager` runs queued jobs
-on a fixed number of worker threads (a queue, so many uploads cannot exhaust
-memory), reports progress, cancels, and deletes old jobs.
+A job is one uploaded file handed to a *runner* (for video:
+:func:`flowdir.web.video_job.analyze_video_runner`). :class:`JobStore` persists
+jobs, their results, their files (pictures, annotated video) and uploads under
+one data directory; :class:`JobManager` runs queued jobs on a fixed number of
+worker threads (a queue, so many uploads cannot exhaust memory), reports
+progress, cancels, and deletes old jobs.
+
+An upload may also be stored on its own first (:meth:`JobStore.add_upload`, so
+that a page can show its first frame and let people draw a region on it) and
+then given to any number of jobs; it is kept for a day after it was last used,
+its file as long as a job still has it.
 
 States: ``queued`` → ``running`` → ``succeeded`` | ``failed`` | ``cancelled``.
 A job that was running when its process died is marked ``failed`` with a reason
@@ -20,6 +26,7 @@ import math
 import os
 import queue
 import secrets
+import shutil
 import sqlite3
 import threading
 import time
@@ -39,9 +46,8 @@ __all__ = [
     "QueueFull",
     "Runner",
     "StoreLocked",
-    "analyze_video_runner",
+    "Upload",
     "default_data_dir",
-    "runner_unavailable",
 ]
 
 STATES = ("queued", "running", "succeeded", "failed", "cancelled")
@@ -49,6 +55,7 @@ TERMINAL = frozenset({"succeeded", "failed", "cancelled"})
 
 INTERRUPTED = "the server stopped while this job was running; upload the file again"
 _PROGRESS_SAVE_S = 1.0  # write progress to SQLite at most this often (memory is live)
+UPLOAD_KEEP_S = 86400.0  # a stored upload is forgotten this long after its last use
 
 
 class JobCancelled(Exception):
@@ -68,47 +75,28 @@ class ProgressFn(Protocol):
 
 
 class Runner(Protocol):
-    """What a job runs: ``runner(path, progress=..., cancel=..., **options)``.
+    """What a job runs: ``runner(path, progress=, cancel=, outdir=, filename=, **options)``.
 
     Returns an object with ``summary`` (dict), ``rows`` (list of dicts) and
-    ``events`` (list of dicts), or a :class:`JobResult`. It should stop soon
-    after ``cancel`` is set; ``progress`` raises :class:`JobCancelled` then.
-    An optional attribute ``unavailable()`` returns why it cannot run, or None.
+    ``events`` (list of dicts), or a :class:`JobResult`; files it writes into
+    ``outdir`` (a folder of the job's own) are served with the job. ``filename`` is
+    the client's name of the upload (for titles and messages; ``path`` has a
+    generated one). It should stop
+    soon after ``cancel`` is set; ``progress`` raises :class:`JobCancelled` then.
+    An optional attribute ``check_options(options) -> options`` vets a job's
+    options before it is queued (raising ``FlowdirError`` for bad ones).
     """
 
     def __call__(
-        self, path: Path, *, progress: ProgressFn, cancel: threading.Event, **options: Any
+        self,
+        path: Path,
+        *,
+        progress: ProgressFn,
+        cancel: threading.Event,
+        outdir: Path,
+        filename: str,
+        **options: Any,
     ) -> Any: ...
-
-
-def runner_unavailable(runner: Any) -> str | None:
-    """Why ``runner`` cannot run in this build, or None when it can."""
-    check = getattr(runner, "unavailable", None)
-    return check() if check is not None else None
-
-
-def analyze_video_runner(
-    path: Path, *, progress: ProgressFn, cancel: threading.Event, **options: Any
-) -> Any:
-    """The default runner: ``flowdir.analyze_video(path, progress=, cancel=, **options)``."""
-    import flowdir
-
-    fn = getattr(flowdir, "analyze_video", None)
-    if fn is None:
-        raise RuntimeError(_NO_VIDEO)
-    return fn(path, progress=progress, cancel=cancel, **options)
-
-
-_NO_VIDEO = "video analysis not available in this build"
-
-
-def _video_unavailable() -> str | None:
-    import flowdir
-
-    return None if callable(getattr(flowdir, "analyze_video", None)) else _NO_VIDEO
-
-
-analyze_video_runner.unavailable = _video_unavailable  # type: ignore[attr-defined]
 
 
 def default_data_dir() -> Path:
@@ -206,14 +194,36 @@ CREATE TABLE IF NOT EXISTS results (
     rows TEXT NOT NULL,
     events TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS uploads (
+    id TEXT PRIMARY KEY,
+    file TEXT NOT NULL,
+    filename TEXT NOT NULL DEFAULT '',
+    used REAL NOT NULL,
+    info TEXT NOT NULL DEFAULT '{}'
+);
 """
 _COLUMNS = ("id", "state", "created", "filename", "upload", "options", "started", "finished",
             "progress", "message", "error")  # fmt: skip
 _INSERT = f"INSERT INTO jobs ({', '.join(_COLUMNS)}) VALUES ({', '.join('?' * len(_COLUMNS))})"
 
 
+@dataclass
+class Upload:
+    """A stored upload; ``info`` is what the server found in it, ``used`` when it last was."""
+
+    id: str
+    file: str
+    filename: str
+    used: float
+    info: dict[str, Any]
+
+
 class JobStore:
-    """Jobs, results and uploads under ``data_dir`` (``jobs.sqlite3``, ``uploads/``).
+    """Jobs, results, files and uploads under ``data_dir``.
+
+    ``jobs.sqlite3`` holds the jobs, results and stored uploads, ``uploads/``
+    the uploaded files (under generated names), ``files/<job id>/`` what each job
+    wrote (pictures, annotated video).
 
     One process owns a data directory at a time (an exclusive lock on
     ``jobs.lock``); opening it marks the jobs that were running when the last
@@ -224,6 +234,8 @@ class JobStore:
         self.dir = Path(data_dir)
         self.uploads = self.dir / "uploads"
         self.uploads.mkdir(parents=True, exist_ok=True)
+        self.files = self.dir / "files"
+        self.files.mkdir(exist_ok=True)
         self._lockfile = open(self.dir / "jobs.lock", "a+")
         try:
             fcntl.flock(self._lockfile, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -271,7 +283,19 @@ class JobStore:
         """A fresh path in ``uploads/`` with a generated name (never a client's)."""
         return self.uploads / f"{secrets.token_hex(16)}{suffix}"
 
-    def create(self, *, upload: Path, filename: str = "", options: dict | None = None) -> Job:
+    def create(
+        self,
+        *,
+        upload: Path,
+        filename: str = "",
+        options: dict | None = None,
+        from_upload: str | None = None,
+    ) -> Job:
+        """A queued job on ``upload``, a file in ``uploads/``.
+
+        ``from_upload`` names the stored upload (:meth:`add_upload`) the file is, which
+        then counts as used; KeyError when it is gone.
+        """
         job = Job(
             id=secrets.token_urlsafe(16),
             state="queued",
@@ -281,6 +305,12 @@ class JobStore:
             options=dict(options or {}),
         )
         with self._tx() as db:
+            if from_upload is not None:
+                done = db.execute(
+                    "UPDATE uploads SET used=? WHERE id=?", (job.created, from_upload)
+                )
+                if not done.rowcount:
+                    raise KeyError(from_upload)
             db.execute(_INSERT, self._row(job))
         return job
 
@@ -323,8 +353,50 @@ class JobStore:
         with self._tx() as db:
             db.execute(f"UPDATE jobs SET {sets} WHERE id=?", (*values.values(), job_id))
 
-    def upload_path(self, job: Job) -> Path:
-        return self.uploads / job.upload
+    def upload_path(self, job: Job | Upload) -> Path:
+        return self.uploads / (job.upload if isinstance(job, Job) else job.file)
+
+    def files_dir(self, job_id: str) -> Path:
+        """The folder of a job's files (made when the job runs)."""
+        return self.files / job_id
+
+    # -- uploads not yet given to a job --
+
+    def add_upload(self, path: Path, *, filename: str = "", info: dict | None = None) -> Upload:
+        """Keep ``path`` (already in ``uploads/``) for jobs to use later."""
+        up = Upload(secrets.token_urlsafe(16), path.name, filename, time.time(), dict(info or {}))
+        with self._tx() as db:
+            db.execute(
+                "INSERT INTO uploads VALUES (?, ?, ?, ?, ?)",
+                (up.id, up.file, up.filename, up.created, json.dumps(up.info)),
+            )
+        return up
+
+    def get_upload(self, upload_id: str) -> Upload | None:
+        with self._lock:
+            row = self._db.execute(
+                "SELECT id, file, filename, used, info FROM uploads WHERE id=?", (upload_id,)
+            ).fetchone()
+        return None if row is None else Upload(*row[:4], json.loads(row[4]))
+
+    def delete_upload(self, upload_id: str) -> bool:
+        up = self.get_upload(upload_id)
+        if up is None:
+            return False
+        with self._tx() as db:
+            db.execute("DELETE FROM uploads WHERE id=?", (upload_id,))
+        self._unlink_unused(up.file)
+        return True
+
+    def _unlink_unused(self, file: str) -> None:
+        """Delete an upload file that neither a job nor a stored upload still has."""
+        with self._lock:
+            used = self._db.execute(
+                "SELECT 1 FROM jobs WHERE upload=? UNION SELECT 1 FROM uploads WHERE file=?",
+                (file, file),
+            ).fetchone()
+        if used is None:
+            (self.uploads / file).unlink(missing_ok=True)
 
     # -- results --
 
@@ -354,15 +426,28 @@ class JobStore:
         with self._tx() as db:
             db.execute("DELETE FROM jobs WHERE id=?", (job_id,))
         if job.upload:
-            self.upload_path(job).unlink(missing_ok=True)
+            self._unlink_unused(job.upload)
+        shutil.rmtree(self.files_dir(job_id), ignore_errors=True)
         return True
 
     def cleanup(self, max_age_s: float, now: float | None = None) -> list[str]:
-        """Delete finished jobs older than ``max_age_s`` and stray upload files.
+        """Delete finished jobs older than ``max_age_s``, old stored uploads and stray files.
 
-        Age counts from when the job finished. Returns the deleted job ids.
+        Age counts from when the job finished; a stored upload goes ``UPLOAD_KEEP_S``
+        (or ``max_age_s`` when that is shorter) after its last use. Returns the
+        deleted job ids.
         """
-        cutoff = (time.time() if now is None else now) - max_age_s
+        now = time.time() if now is None else now
+        cutoff = now - max_age_s
+        with self._lock:
+            stale = [
+                r[0]
+                for r in self._db.execute(
+                    "SELECT id FROM uploads WHERE used < ?", (now - min(max_age_s, UPLOAD_KEEP_S),)
+                )
+            ]
+        for upload_id in stale:
+            self.delete_upload(upload_id)
         with self._lock:
             old = [
                 r[0]
@@ -376,9 +461,14 @@ class JobStore:
             self.delete(job_id)
         with self._lock:
             known = {r[0] for r in self._db.execute("SELECT upload FROM jobs")}
+            known |= {r[0] for r in self._db.execute("SELECT file FROM uploads")}
+            ids = {r[0] for r in self._db.execute("SELECT id FROM jobs")}
         for path in self.uploads.iterdir():
             if path.name not in known and path.stat().st_mtime < cutoff:
                 path.unlink(missing_ok=True)
+        for path in self.files.iterdir():
+            if path.name not in ids and path.stat().st_mtime < cutoff:
+                shutil.rmtree(path, ignore_errors=True)
         return old
 
 
@@ -475,10 +565,23 @@ class JobManager:
         if self.waiting >= self.max_waiting:
             raise QueueFull(f"{self.waiting} jobs are already waiting; try again later")
 
-    def submit(self, upload: Path, *, filename: str = "", options: dict | None = None) -> Job:
-        """Queue a job on a file already stored in ``store.uploads``."""
+    def submit(
+        self,
+        upload: Path,
+        *,
+        filename: str = "",
+        options: dict | None = None,
+        from_upload: str | None = None,
+    ) -> Job:
+        """Queue a job on a file already stored in ``store.uploads``.
+
+        ``from_upload`` names the stored upload (:meth:`JobStore.add_upload`) the file
+        is; KeyError when that upload is gone.
+        """
         self.check_capacity()
-        job = self.store.create(upload=upload, filename=filename, options=options)
+        job = self.store.create(
+            upload=upload, filename=filename, options=options, from_upload=from_upload
+        )
         self._enqueue(job.id)
         return job
 
@@ -547,9 +650,17 @@ class JobManager:
                 live.saved = now
                 self.store.update(job_id, progress=live.progress, message=live.message)
 
+        path = self.store.upload_path(job)
+        outdir = self.store.files_dir(job_id)
+        outdir.mkdir(exist_ok=True)
         try:
             value = self.runner(
-                self.store.upload_path(job), progress=progress, cancel=live.cancel, **job.options
+                path,
+                progress=progress,
+                cancel=live.cancel,
+                outdir=outdir,
+                filename=job.filename,
+                **job.options,
             )
             if live.cancel.is_set():
                 raise JobCancelled(job_id)
@@ -561,11 +672,17 @@ class JobManager:
                 self._finish(job_id, "cancelled", message="cancelled", progress=live.progress)
             return
         except Exception as exc:  # a job's failure must not take the worker down
-            self._finish(job_id, "failed", error=_reason(exc), progress=live.progress)
+            # The library names the file it could not read: the client's name, not ours.
+            reason = _reason(exc).replace(str(path), job.filename or "the upload")
+            self._finish(job_id, "failed", error=reason, progress=live.progress)
             return
-        self.store.save_result(
-            job_id, result, state="succeeded", finished=time.time(), progress=1.0, message="done"
-        )
+        try:
+            self.store.save_result(
+                job_id, result, state="succeeded", finished=time.time(), progress=1.0,
+                message="done",
+            )  # fmt: skip
+        except (TypeError, ValueError) as exc:  # not JSON: the runner's fault, not the worker's
+            self._finish(job_id, "failed", error=f"the result cannot be stored: {exc}"[:1000])
 
     def _sweep(self) -> None:
         while not self._stop.wait(self.cleanup_every_s):

@@ -1,0 +1,190 @@
+"""The video job: :func:`flowdir.analyze_video` on an upload, with what the page shows.
+
+Besides the library's summary, rows and events, a job writes into its folder
+``timeline.png`` (direction and speed over time), ``annotated.mp4`` (with
+``annotate``) and the pictures of its most active pair (``color.png``,
+``arrows.png``, ``rose.png``), and adds to the summary a summary per region
+(``regions``), the series the page's chart plots (``timeline``) and which pair the
+pictures show (``pictures``).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from pathlib import Path
+from typing import Any
+
+from .. import motion
+from .jobs import JobResult, ProgressFn
+from .options import check_video_options, video_kwargs
+from .pairs import analyse_pair, pictures, timeline_png
+
+__all__ = ["analyze_video_runner", "chart_series", "expected_pairs"]
+
+_PIPELINE_SHARE = 0.95  # of the progress bar; the pictures take the rest
+
+
+def expected_pairs(info: Any, *, start: float | None, end: float | None, step: int,
+                   max_frames: int | None) -> int | None:  # fmt: skip
+    """About how many pairs a run over ``info``'s source will give (None: unknown)."""
+    frames = info.frames
+    if frames is None and info.duration and info.fps:
+        frames = round(info.duration * info.fps)
+    if frames is None:
+        return None
+    if info.fps and (start or end):
+        t1 = info.duration if end is None or info.duration is None else min(end, info.duration)
+        if t1 is not None:
+            frames = min(frames, round((t1 - (start or 0.0)) * info.fps) + 1)
+    kept = (max(frames, 1) - 1) // step + 1
+    if max_frames is not None:
+        kept = min(kept, max_frames)
+    return max(kept - 1, 1)
+
+
+def chart_series(rows: list[dict[str, Any]], scope: str, reference: str) -> dict[str, Any]:
+    """One scope's rows as the page's chart plots them.
+
+    Directions are shown in a 360° window centred (to 45°) on the scope's mean
+    direction, so a steady direction near ±180° does not split across the edges
+    (as :func:`flowdir.viz.timeline` draws it); the smoothed line is broken where it
+    wraps.
+    """
+    from .. import circular
+
+    rs = [r for r in rows if r.get("scope") == scope]
+    d = [math.nan if r["direction_deg"] is None else r["direction_deg"] for r in rs]
+    mean = circular.mean_angle(d, reference=reference).direction if rs else math.nan
+    center = 0.0 if not math.isfinite(mean) else 45.0 * round(mean / 45.0)
+
+    def recentre(values: list[float]) -> list[float | None]:
+        out = []
+        for v in values:
+            ok = v is not None and math.isfinite(v)
+            out.append(center + float(motion.angle_difference(v, center)) if ok else None)
+        return out
+
+    direction = recentre(d)
+    smoothed = recentre([r.get("direction_smoothed_deg") for r in rs])
+    for i in range(1, len(smoothed)):
+        a, b = smoothed[i - 1], smoothed[i]
+        if a is not None and b is not None and abs(b - a) > 180:
+            smoothed[i - 1] = None  # no line across the window
+    return {
+        "scope": scope,
+        "center_deg": center,
+        "t": [r["t"] for r in rs],
+        "direction_deg": direction,
+        "smoothed_deg": smoothed if any(v is not None for v in smoothed) else None,
+        "speed": [r["speed"] for r in rs],
+        "alert": [bool(r.get("alert")) for r in rs],
+    }
+
+
+def _most_active(rows: list[dict[str, Any]], scope: str) -> dict[str, Any] | None:
+    """The pair of ``scope`` where the largest share of pixels moves (the first such)."""
+    moving = [r for r in rows if r.get("scope") == scope and r["direction_deg"] is not None]
+    return max(moving, key=lambda r: r["moving_fraction"], default=None)
+
+
+def analyze_video_runner(
+    path: Path,
+    *,
+    progress: ProgressFn,
+    cancel: threading.Event,
+    outdir: Path,
+    filename: str = "",
+    **options: Any,
+) -> JobResult:
+    """Run :func:`flowdir.analyze_video` on ``path`` with the job's JSON ``options``."""
+    from .. import video
+
+    kwargs, params, annotate = video_kwargs(options)
+    name = filename or path.name
+    window = {k: kwargs[k] for k in ("start", "end", "step", "scale", "max_frames")}
+    info = video.open_source(path, **window).info  # a file that is no video fails here
+    expected = expected_pairs(
+        info, start=window["start"], end=window["end"], step=window["step"],
+        max_frames=window["max_frames"],
+    )  # fmt: skip
+
+    def on_pair(done: int, _total: int | None) -> None:
+        if expected:
+            progress(min(done / expected, 1.0) * _PIPELINE_SHARE, f"pair {done} of ~{expected}")
+        else:
+            progress(0.0, f"pair {done}")
+
+    progress(0.0, "starting")
+    result = video.analyze_video(
+        path,
+        annotate=outdir / "annotated.mp4" if annotate else None,
+        progress=on_pair,
+        cancel=cancel,
+        **kwargs,
+        **params,
+    )
+    if cancel.is_set():
+        return JobResult(result.summary, result.rows, result.events)
+    rows, events = result.rows, result.events
+    reference = kwargs["reference"]
+    summary = dict(result.summary, source=name)
+    scopes = list(dict.fromkeys(r["scope"] for r in rows))
+    regions = {}
+    for scope in scopes[1:]:
+        rs = [r for r in rows if r["scope"] == scope]
+        regions[scope] = video.summarize(
+            [r["t"] for r in rs],
+            [r["dt"] for r in rs],
+            [math.nan if r["direction_deg"] is None else r["direction_deg"] for r in rs],
+            [r["speed"] for r in rs],
+            reference=reference,
+            speed_unit=summary["speed_unit"],
+            events=[e for e in events if e["scope"] == scope],
+        )
+    summary["regions"] = regions
+    summary["timeline"] = {s: chart_series(rows, s, reference) for s in scopes}
+    if rows:
+        progress(0.96, "drawing the timeline")
+        timeline_png(rows, events, outdir / "timeline.png", title=name)
+        focus = scopes[1] if len(scopes) > 1 and kwargs["regions"] else "frame"
+        row = _most_active(rows, focus) or rows[0]
+        progress(0.98, "drawing the pictures")
+        summary["pictures"] = _pictures(path, row, kwargs, params, outdir)
+    return JobResult(summary, rows, events)
+
+
+def _pictures(
+    path: Path, row: dict[str, Any], kwargs: dict[str, Any], params: dict[str, Any], outdir: Path
+) -> dict[str, Any]:
+    """The pictures of the pair that starts at ``row["t"]``, written into ``outdir``."""
+    from .. import video
+
+    src = video.open_source(
+        path, start=row["t"], step=kwargs["step"], scale=kwargs["scale"], max_frames=2, color=True
+    )
+    frames = list(src)
+    if len(frames) < 2:
+        return {}
+    f0, f1 = frames
+    region = kwargs["regions"][0] if row["scope"] != "frame" and kwargs["regions"] else None
+    answer, flow, stats, hist = analyse_pair(
+        f0.gray,
+        f1.gray,
+        method=kwargs["method"],
+        dt=f1.t - f0.t,
+        reference=kwargs["reference"],
+        region=region,
+        camera=kwargs["camera"],
+        noise_floor=kwargs["noise_floor"],
+        consistency=False,
+        params=params,
+    )
+    for key, data in pictures(f0.color, flow, stats, hist, kwargs["reference"]).items():
+        (outdir / f"{key}.png").write_bytes(data)
+    answer.pop("histogram", None)
+    return {"pair": row["pair"], "t": f0.t, "dt": f1.t - f0.t, "scope": row["scope"],
+            "stats": answer}  # fmt: skip
+
+
+analyze_video_runner.check_options = check_video_options  # type: ignore[attr-defined]
