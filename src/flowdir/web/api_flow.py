@@ -114,7 +114,7 @@ async def post_flow(
 ) -> JSONResponse:
     try:
         check_method(method)
-        regions = parse_regions(roi or None)
+        regions = parse_regions(roi or None, name=False)
         expectation = parse_expect(expect or None)
     except OptionError as exc:
         raise ApiError(422, str(exc), exc.field) from None

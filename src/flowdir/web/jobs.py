@@ -360,7 +360,7 @@ class JobStore:
         """The folder of a job's files (made when the job runs)."""
         return self.files / job_id
 
-    # -- uploads not yet given to a job --
+    # -- uploads stored for jobs to come --
 
     def add_upload(self, path: Path, *, filename: str = "", info: dict | None = None) -> Upload:
         """Keep ``path`` (already in ``uploads/``) for jobs to use later."""
@@ -368,7 +368,7 @@ class JobStore:
         with self._tx() as db:
             db.execute(
                 "INSERT INTO uploads VALUES (?, ?, ?, ?, ?)",
-                (up.id, up.file, up.filename, up.created, json.dumps(up.info)),
+                (up.id, up.file, up.filename, up.used, json.dumps(up.info)),
             )
         return up
 

@@ -98,8 +98,10 @@ def check_method(name: str, params: dict[str, Any] | None = None, field: str = "
         raise OptionError(field.replace("method", "params"), str(exc)) from None
 
 
-def parse_regions(roi: str | list[str] | None, field: str = "roi") -> list[Any]:
-    """Regions from ``'[NAME=]x,y,w,h'`` texts; unnamed ones are called roi1, roi2, …"""
+def parse_regions(
+    roi: str | list[str] | None, field: str = "roi", *, name: bool = True
+) -> list[Any]:
+    """Regions from ``'[NAME=]x,y,w,h'`` texts; with ``name``, unnamed ones become roi1, …"""
     from ..field import Region
 
     texts = [roi] if isinstance(roi, str) else list(roi or [])
@@ -109,7 +111,7 @@ def parse_regions(roi: str | list[str] | None, field: str = "roi") -> list[Any]:
             reg = Region.parse(text)
         except FlowdirError as exc:
             raise OptionError(field, str(exc)) from None
-        out.append(reg if reg.name else Region(f"roi{i + 1}", reg.rect, reg.polygon))
+        out.append(reg if reg.name or not name else Region(f"roi{i + 1}", reg.rect, reg.polygon))
     return out
 
 
