@@ -56,7 +56,7 @@ def client(tmp_path_factory):
 
 
 def flow(client, frames, **form):
-    files = {"frame0": ("a.png", frames[0], "image/png"), "frame1": ("b.png", frames[1], "image/png")}
+    files = {"frame0": ("a.png", frames[0]), "frame1": ("b.png", frames[1])}
     return client.post("/api/v1/flow", files=files, data=form)  # the default method: balanced
 
 
@@ -121,7 +121,7 @@ def test_expected_direction(client, pair):
     ("change", "field", "words"),
     [
         ({"frame1": None}, "frame1", "required"),
-        ({"frame0": ("notes.txt", b"hello, not a picture", "text/plain")}, "frame0", "not an image"),
+        ({"frame0": ("notes.txt", b"hello, no picture", "text/plain")}, "frame0", "not an image"),
         ({"frame0": ("a.png", b"", "image/png")}, "frame0", "empty"),
         ({"frame1": "small"}, "frame1", "differs"),
         ({"frame0": "tiny", "frame1": "tiny"}, "frame0", "at least"),
