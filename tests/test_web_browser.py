@@ -343,3 +343,184 @@ def test_narrow_screen(page, tmp_path):
     width = page.evaluate("document.documentElement.scrollWidth")
     assert width <= 390, f"the page scrolls sideways ({width}px)"
     page.screenshot(path=tmp_path / "narrow.png", full_page=True)
+
+
+def test_calculator_links_to_the_analysis_page(page):
+    link = page.locator("nav a[href='/analyze']")
+    assert link.inner_text() == "Analyse"
+
+
+# --- the analysis page ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def analyze(browser, server):
+    context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
+    pg = context.new_page()
+    pg.set_default_timeout(20_000)
+    pg.problems = []
+    pg.on("console", lambda m: m.type == "error" and pg.problems.append(f"console: {m.text}"))
+    pg.on("pageerror", lambda e: pg.problems.append(f"page error: {e}"))
+    pg.on(
+        "request",
+        lambda r: r.url.startswith((server, "blob:", "data:"))
+        or pg.problems.append(f"request outside the server: {r.url}"),
+    )
+    pg.goto(server + "/analyze", wait_until="load", timeout=60_000)
+    yield pg
+    context.close()
+
+
+def progress_until_done(page, timeout=60.0):
+    """The job's progress values seen while waiting for the results."""
+    seen, deadline = [], time.monotonic() + timeout
+    while not page.locator("#results-body").is_visible():
+        assert time.monotonic() < deadline, f"no results; job says {text(page, '#job-text')!r}"
+        value = page.get_attribute("#job-progress", "value")
+        if value is not None:
+            seen.append(float(value))
+        page.wait_for_timeout(30)
+    return seen
+
+
+def drag(page, sel, a, b):
+    """Drag across ``sel`` from fraction ``a`` to fraction ``b`` of its box."""
+    box = page.locator(sel).bounding_box()
+    page.mouse.move(box["x"] + a[0] * box["width"], box["y"] + a[1] * box["height"])
+    page.mouse.down()
+    page.mouse.move(box["x"] + b[0] * box["width"], box["y"] + b[1] * box["height"], steps=4)
+    page.mouse.up()
+
+
+def test_analyse_the_sample_clip(analyze, server, tmp_path):
+    import csv
+    import io
+
+    from flowdir.web.api_uploads import sample_truth
+
+    page = analyze
+    truth = sample_truth()
+    vx, vy = truth["velocity_px_per_frame"]
+    direction = math.degrees(math.atan2(-vy, vx))  # y down: -vy is up on screen
+    page.check("#source-sample")
+    page.locator("#roi-wrap").wait_for(state="visible")  # the sample's first frame
+    assert "320 × 240 px" in text(page, "#source-info")
+    assert page.input_value("#expect-dir") == "26.57"  # prefilled for the sample
+    page.select_option("#method", "fast")
+    page.click("#start-button")
+    seen = progress_until_done(page)
+    assert any(0 < v < 1 for v in seen), seen  # the bar moved before the end
+    shows(page, "#job-text", "Done")
+    assert page.get_attribute("#job-progress", "value") == "1"
+    assert number(page, "#result-direction") == pytest.approx(direction, abs=3)
+    assert text(page, "#result-extra") == "1"  # one alert: the way back
+    assert "1 alert" in text(page, "#result-expected")
+    # the timeline: one point per pair, the alert as a shaded band
+    points = page.locator("#timeline .scatterlayer .trace").first.locator(".point")
+    assert points.count() == truth["frames"] - 1
+    assert page.locator("#timeline .shapelayer path").count() >= 1
+    rows = page.locator("#alerts-table tbody tr")
+    assert rows.count() == 1 and rows.first.locator("td").first.inner_text() == "2.80 s"
+    for pic in ("#pic-color", "#pic-arrows", "#pic-rose"):
+        assert page.locator(pic).evaluate("img => img.complete && img.naturalWidth > 0"), pic
+    # downloads: each link answers; the CSV one downloads the rows
+    links = {a.get_attribute("data-kind"): a.get_attribute("href")
+             for a in page.locator("#download-list a").all()}  # fmt: skip
+    assert set(links) == {"csv", "json", "video", "timeline"}
+    types = {"json": "application/json", "video": "video/mp4", "timeline": "image/png"}
+    for kind, href in links.items():
+        r = page.request.get(server + href)
+        assert r.status == 200, kind
+        assert r.headers["content-type"].startswith(types.get(kind, "text/csv")), kind
+    with page.expect_download() as d:
+        page.click("#download-list a[data-kind=csv]")
+    table = list(csv.DictReader(io.StringIO(open(d.value.path()).read())))
+    assert len([r for r in table if r["scope"] == "frame"]) == truth["frames"] - 1
+    assert d.value.suggested_filename == "sample-flowdir.csv"
+    page.screenshot(path=tmp_path / "analyze-sample.png", full_page=True)
+    page.locator("#results").screenshot(path=tmp_path / "analyze-sample-results.png")
+    assert page.problems == []
+
+
+def test_analyse_two_images_with_a_region(analyze, tmp_path):
+    import cv2
+    import numpy as np
+
+    from flowdir.evaluate import fourier_shift, texture
+
+    page = analyze
+    a = texture((240, 320), seed=5)
+    b = a.copy()
+    b[:, :160] = fourier_shift(a, 2.0, -1.0)[:, :160]  # only the left half moves
+    for name, img in (("a.png", a), ("b.png", b)):
+        cv2.imwrite(str(tmp_path / name), np.clip(np.round(img), 0, 255).astype(np.uint8))
+    page.check("#source-images")
+    page.set_input_files("#image0", tmp_path / "a.png")
+    page.set_input_files("#image1", tmp_path / "b.png")
+    page.locator("#roi-wrap").wait_for(state="visible")
+    assert "320 × 240 px" in text(page, "#source-info")
+    page.fill("#expect-dir", "")
+    page.fill("#expect-tol", "")
+    # a region drawn on the picture is given in pixels of the image
+    drag(page, "#roi-canvas", (0.05, 0.1), (0.45, 0.9))
+    x, y, w, h = (int(v) for v in page.input_value("#roi").split(","))
+    assert (x, y, w, h) == pytest.approx((16, 24, 128, 192), abs=1)
+    page.fill("#pair-fps", "25")
+    page.select_option("#method", "balanced")
+    page.click("#start-button")
+    page.locator("#results-body").wait_for(state="visible")
+    assert number(page, "#result-direction") == pytest.approx(math.degrees(math.atan2(1, 2)), abs=1)
+    assert number(page, "#result-speed") == pytest.approx(25 * math.hypot(2, 1), rel=0.03)
+    assert f"inside the region {x},{y},{w},{h}" in text(page, "#result-note")
+    for pic in ("#pic-color", "#pic-arrows", "#pic-rose"):
+        assert page.locator(pic).evaluate("img => img.complete && img.naturalWidth > 0"), pic
+    assert page.locator("#download-list a[data-kind=json]").count() == 1
+    # the right half stands still: a region there finds (next to) no motion
+    page.fill("#roi", "180,20,120,200")
+    page.click("#start-button")
+    shows(page, "#result-note", "320 × 240 px, inside the region 180,20,120,200")
+    assert number(page, "#result-speed") < 0.2 * 25 * math.hypot(2, 1)
+    page.locator("#results").screenshot(path=tmp_path / "analyze-pair.png")
+    assert page.problems == []
+
+
+def test_a_file_that_is_no_video_is_refused_next_to_its_input(analyze):
+    page = analyze
+    page.check("#source-video")
+    page.set_input_files(
+        "#video-file", files=[{"name": "junk.mp4", "mimeType": "video/mp4", "buffer": b"nope" * 500}]
+    )
+    box = page.locator("#video-file-error")
+    box.wait_for(state="visible")
+    assert "junk.mp4" in box.inner_text() and "not a video" in box.inner_text()
+    page.click("#start-button")
+    assert "Choose a video file" in box.inner_text()  # nothing usable was uploaded
+    # Chromium logs the 422 answer to the console; that one is expected here.
+    assert [p for p in page.problems if "status of 422" not in p] == []
+    page.problems.clear()
+
+
+def test_api_docs_work_offline(browser, server):
+    context = browser.new_context(viewport=VIEWPORT)
+    pg = context.new_page()
+    outside = []
+    pg.on("request", lambda r: r.url.startswith(server) or outside.append(r.url))
+    pg.goto(server + "/docs", wait_until="load", timeout=60_000)
+    expect(pg.locator(".swagger-ui .title")).to_contain_text("flowdir", timeout=20_000)
+    expect(pg.locator(".opblock-summary-path").first).to_be_visible()
+    assert pg.locator(".opblock-summary-path", has_text="/api/v1/flow").count() == 1
+    context.close()
+    assert outside == []
+
+
+def test_analysis_page_on_a_narrow_screen(analyze, tmp_path):
+    page = analyze
+    page.set_viewport_size({"width": 390, "height": 844})
+    try:
+        page.check("#source-sample")
+        page.locator("#roi-wrap").wait_for(state="visible")
+        width = page.evaluate("document.documentElement.scrollWidth")
+        assert width <= 390, f"the page scrolls sideways ({width}px)"
+        page.screenshot(path=tmp_path / "analyze-narrow.png")
+    finally:
+        page.set_viewport_size(VIEWPORT)

@@ -263,10 +263,11 @@ async def job_results(
     if result is None:
         raise ApiError(404, f"job {job_id} has no stored results", "job_id")
     if format == "csv":
+        stem = re.sub(r"[^A-Za-z0-9._-]+", "_", PurePath(job.filename).stem)[:80] or job_id
         return StreamingResponse(
             _csv(result.rows),
             media_type="text/csv; charset=utf-8",
-            headers={"Content-Disposition": f'attachment; filename="flowdir-{job_id}.csv"'},
+            headers={"Content-Disposition": f'attachment; filename="{stem}-flowdir.csv"'},
         )
     folder = store.files_dir(job_id)
     files = (

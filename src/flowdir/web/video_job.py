@@ -71,9 +71,13 @@ def chart_series(rows: list[dict[str, Any]], scope: str, reference: str) -> dict
         a, b = smoothed[i - 1], smoothed[i]
         if a is not None and b is not None and abs(b - a) > 180:
             smoothed[i - 1] = None  # no line across the window
+    ticks = [center + 90.0 * k for k in range(-2, 3)]
     return {
         "scope": scope,
         "center_deg": center,
+        "ticks_deg": ticks,
+        # what each tick is in the job's angle range (225 in a window around 180 is −135)
+        "tick_labels": [f"{float(motion.angle_difference(v, 0.0)):.0f}°" for v in ticks],
         "t": [r["t"] for r in rs],
         "direction_deg": direction,
         "smoothed_deg": smoothed if any(v is not None for v in smoothed) else None,
