@@ -363,8 +363,10 @@ def analyze(browser, server):
     pg.on("pageerror", lambda e: pg.problems.append(f"page error: {e}"))
     pg.on(
         "request",
-        lambda r: r.url.startswith((server, "blob:", "data:"))
-        or pg.problems.append(f"request outside the server: {r.url}"),
+        lambda r: (
+            r.url.startswith((server, "blob:", "data:"))
+            or pg.problems.append(f"request outside the server: {r.url}")
+        ),
     )
     pg.goto(server + "/analyze", wait_until="load", timeout=60_000)
     yield pg
@@ -487,9 +489,8 @@ def test_analyse_two_images_with_a_region(analyze, tmp_path):
 def test_a_file_that_is_no_video_is_refused_next_to_its_input(analyze):
     page = analyze
     page.check("#source-video")
-    page.set_input_files(
-        "#video-file", files=[{"name": "junk.mp4", "mimeType": "video/mp4", "buffer": b"nope" * 500}]
-    )
+    junk = {"name": "junk.mp4", "mimeType": "video/mp4", "buffer": b"nope" * 500}
+    page.set_input_files("#video-file", files=[junk])
     box = page.locator("#video-file-error")
     box.wait_for(state="visible")
     assert "junk.mp4" in box.inner_text() and "not a video" in box.inner_text()
