@@ -9,18 +9,24 @@ for ``--duration`` seconds and at most ``--max-requests`` requests per client:
 3. ``POST /api/v1/motion`` paced — every client sends ``--rate`` requests/s (people
    typing into the page), so latency is service time plus what the load adds.
 
+Each server stack runs all three: uvicorn's pure-Python one (``--loop asyncio --http
+h11``) and, when uvloop and httptools are installed (the ``web`` extra), the compiled
+one (``--loop uvloop --http httptools``), which ``flowdir serve`` picks by default.
+
 It also times the calculator in-process (no HTTP) to show how much of a request is
 arithmetic. Prints one table. Loopback only; the load generator shares the CPU with
 the server, so compare rows of one run, not numbers across machines.
 
-    .venv/bin/python bench/web_load.py                 # 3 × 10 s
+    .venv/bin/python bench/web_load.py                 # 2 stacks × 3 phases × 10 s
     .venv/bin/python bench/web_load.py --duration 5 --clients 50 --rate 4
+    .venv/bin/python bench/web_load.py --stack asyncio/h11
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import importlib.util
 import os
 import random
 import re
@@ -195,19 +201,41 @@ def asgi_app(n: int = 1000) -> list[tuple[str, float]]:
     ]
 
 
+def stacks(chosen: list[str]) -> list[str]:
+    if chosen:
+        return chosen
+    fast = all(importlib.util.find_spec(m) for m in ("uvloop", "httptools"))
+    return ["asyncio/h11", "uvloop/httptools"] if fast else ["asyncio/h11"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--clients", type=int, default=50)
     ap.add_argument("--duration", type=float, default=10.0, help="seconds per phase")
     ap.add_argument("--max-requests", type=int, default=20_000, help="per client and phase")
     ap.add_argument("--rate", type=float, default=4.0, help="requests/s per client when paced")
+    ap.add_argument(
+        "--stack",
+        action="append",
+        default=[],
+        metavar="LOOP/HTTP",
+        help="server stack(s) to run, e.g. uvloop/httptools (default: both)",
+    )
     ap.add_argument("--serve-arg", action="append", default=[], help="extra `flowdir serve` arg")
     args = ap.parse_args()
 
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; "
           f"python {sys.version.split()[0]}")  # fmt: skip
     calls = in_process()
-    proc, url = start_server(args.serve_arg)
+    rows = []
+    for stack in stacks(args.stack):
+        loop, http = stack.split("/")
+        rows += [(stack, *r) for r in run_stack(args, ["--loop", loop, "--http", http])]
+    report(args, rows, calls)
+
+
+def run_stack(args: argparse.Namespace, serve_args: list[str]) -> list[tuple[str, dict]]:
+    proc, url = start_server([*serve_args, *args.serve_arg])
     try:
         # warm up: first requests import and compile things
         with httpx.Client(base_url=url) as http:
@@ -238,23 +266,37 @@ def main() -> None:
     finally:
         proc.terminate()
         proc.wait(10)
+    return rows
 
-    print(f"\n{args.clients} concurrent clients, {args.duration:g} s per phase, loopback {url}\n")
+
+def report(args: argparse.Namespace, rows: list[tuple[str, str, dict]], calls: list) -> None:
+    print(f"\n{args.clients} concurrent clients, {args.duration:g} s per phase, loopback\n")
     head = (
-        f"{'phase':<44} {'requests':>8} {'req/s':>7} {'p50 ms':>7} {'p99 ms':>7} "
+        f"{'stack':<17} {'phase':<44} {'requests':>8} {'req/s':>7} {'p50 ms':>7} {'p99 ms':>7} "
         f"{'max ms':>7} {'errors':>6} {'server CPU µs/req':>17}"
     )
     print(head)
     print("-" * len(head))
-    for name, r in rows:
-        print(f"{name:<44} {r['requests']:>8} {r['rps']:>7.0f} {r['p50']:>7.2f} {r['p99']:>7.2f} "
-              f"{r['max']:>7.1f} {r['errors']:>6} {r['cpu_us']:>17.0f}")  # fmt: skip
+    for stack, name, r in rows:
+        print(
+            f"{stack:<17} {name:<44} {r['requests']:>8} {r['rps']:>7.0f} {r['p50']:>7.2f} "
+            f"{r['p99']:>7.2f} {r['max']:>7.1f} {r['errors']:>6} {r['cpu_us']:>17.0f}"
+        )
     print("\nin-process, one call (best of 3):")
     for name, us in calls:
         print(f"  {name:<48} {us:>8.1f} µs")
-    paced = rows[2][1]
-    verdict = "met" if paced["p99"] < 20 and paced["errors"] == 0 else "MISSED"
-    print(f"\ntarget p99 < 20 ms with zero errors (paced phase): {verdict}")
+    by_stack: dict[str, list[dict]] = {}
+    for stack, _name, r in rows:
+        by_stack.setdefault(stack, []).append(r)
+    for stack, phases in by_stack.items():
+        paced = phases[2]
+        verdict = "met" if paced["p99"] < 20 and paced["errors"] == 0 else "MISSED"
+        print(f"{stack}: target p99 < 20 ms with zero errors (paced phase): {verdict}")
+    if len(by_stack) == 2:
+        (a, pa), (b, pb) = by_stack.items()
+        for i, what in ((1, "closed loop"), (2, "paced")):
+            ratio = pb[i]["cpu_us"] / pa[i]["cpu_us"]
+            print(f"server CPU per /api/v1/motion request, {what}: {b} = {ratio:.2f} × {a}")
 
 
 if __name__ == "__main__":

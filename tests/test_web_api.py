@@ -258,8 +258,11 @@ def test_unknown_endpoint_is_json_404(client):
 # --- pages, static files, docs --------------------------------------------------------------
 
 
-def test_info_lists_the_references(client):
+def test_info_lists_the_references_and_methods(client):
+    from flowdir.estimators import method_names
+
     info = client.get("/api/v1/info").json()
+    assert [m["name"] for m in info["methods"]] == method_names()
     assert set(info["references"]) == {
         f"{z}-{t}" for z in ("right", "up", "left", "down") for t in ("ccw", "cw")
     }
@@ -287,16 +290,39 @@ def test_page_has_the_test_contract_ids(client):
     assert labels["up-cw"] == "Compass (Up is 0°, clockwise)"
 
 
-def test_page_loads_nothing_from_elsewhere(client):
-    r = client.get("/")
+@pytest.mark.parametrize("page", ["/", "/analyze"])
+def test_pages_load_nothing_from_elsewhere(client, page):
+    r = client.get(page)
     csp = r.headers["content-security-policy"]
     assert "default-src 'self'" in csp and "script-src 'self'" in csp
     refs = re.findall(r'(?:src|href)="([^"]+)"', r.text)
     assert refs and all(u.startswith(("/", "#")) for u in refs), refs
-    for name in ("app.js", "style.css"):
+    for u in refs:
+        if not u.startswith("#"):
+            assert client.get(u).status_code == 200, u
+    for name in ("app.js", "analyze.js", "style.css"):
         text = (STATIC / name).read_text()
         assert not re.search(r"https?://(?!www\.w3\.org/2000/svg)", text), name
-        assert client.get(f"/static/{name}").status_code == 200
+
+
+def test_the_pages_link_each_other(client):
+    for page, other in (("/", "/analyze"), ("/analyze", "/")):
+        nav = re.search(r"<nav.*?</nav>", client.get(page).text, re.S).group(0)
+        assert f'href="{other}"' in nav and 'aria-current="page"' in nav
+
+
+@pytest.mark.parametrize("page", ["/docs", "/redoc"])
+def test_api_docs_load_only_local_files(client, page):
+    """Swagger UI and ReDoc come from the installed fastapi-offline package, not a CDN."""
+    html = client.get(page).text
+    urls = re.findall(r'(?:src|href|spec-url)="([^"]+)"', html)
+    urls += re.findall(r"url: '([^']+)'", html)  # Swagger UI's openapi.json
+    assert len(urls) >= 3, urls
+    assert not re.search(r"https?://", html), "an absolute URL in the docs page"
+    for u in urls:
+        assert u.startswith("/") and not u.startswith("//"), u
+        r = client.get(u)
+        assert r.status_code == 200 and len(r.content) > 100, u
 
 
 def test_plotly_is_served_from_the_installed_package(client):

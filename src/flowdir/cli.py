@@ -937,6 +937,20 @@ def _print_video(s: dict[str, Any], **files: str | None) -> None:
     show_default=True,
 )
 @click.option("--access-log/--no-access-log", default=True, show_default=True)
+@click.option(
+    "--loop",
+    type=click.Choice(["auto", "asyncio", "uvloop"]),
+    default="auto",
+    show_default=True,
+    help="Event loop (auto: uvloop when installed).",
+)
+@click.option(
+    "--http",
+    type=click.Choice(["auto", "h11", "httptools"]),
+    default="auto",
+    show_default=True,
+    help="HTTP parser (auto: httptools when installed).",
+)
 def serve(
     host: str,
     port: int,
@@ -946,6 +960,8 @@ def serve(
     keep_days: float,
     log_level: str,
     access_log: bool,
+    loop: str,
+    http: str,
 ) -> None:
     """The web app: the calculator page and the JSON API (docs at /docs).
 
@@ -975,7 +991,9 @@ def serve(
     if port:
         shown = f"[{host}]" if ":" in host else host
         click.echo(f"flowdir: open http://{shown}:{port} in a browser (Ctrl-C stops)", err=True)
-    uvicorn.run(app, host=host, port=port, log_level=log_level, access_log=access_log)
+    uvicorn.run(
+        app, host=host, port=port, log_level=log_level, access_log=access_log, loop=loop, http=http
+    )
 
 
 # --- entry point -------------------------------------------------------------------

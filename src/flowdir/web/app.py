@@ -160,19 +160,23 @@ def create_app(
     app.include_router(api_uploads.router)
     app.include_router(api_jobs.router)
 
+    about: dict[str, Any] = {}
+
     @app.get("/api/v1/info", tags=["calculator"], summary="What this server offers")
-    async def info() -> dict[str, Any]:
-        return {
-            "version": app.version,
-            "references": {
-                k: {"label": r.label, **api_motion.reference_screen(k)}
-                for k, r in motion.REFERENCES.items()
-            },
-            "y_axes": list(motion.Y_AXES),
-            "ranges": list(motion.ANGLE_RANGES),
-            "methods": _methods(),
-            "max_upload_bytes": limit,
-        }
+    async def info() -> JSONResponse:
+        if not about:  # the same for the server's life: made once
+            about.update(
+                version=app.version,
+                references={
+                    k: {"label": r.label, **api_motion.reference_screen(k)}
+                    for k, r in motion.REFERENCES.items()
+                },
+                y_axes=list(motion.Y_AXES),
+                ranges=list(motion.ANGLE_RANGES),
+                methods=_methods(),
+                max_upload_bytes=limit,
+            )
+        return JSONResponse(about)
 
     plotly_js = plotly_js_path()
 
