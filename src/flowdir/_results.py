@@ -39,6 +39,12 @@ ROW_TYPES = {
     "end": "float64",
     "duration": "float64",
     "pairs": "int64",
+    # the batch summary table (docs/batch.md)
+    "compass": "string",
+    "method": "string",
+    "fingerprint": "string",
+    "alerts": "int64",
+    "chunks": "int64",
 }
 
 

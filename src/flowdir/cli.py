@@ -644,28 +644,9 @@ def _print_pair(r: dict[str, Any]) -> None:
 
 
 def _parse_expect(texts: tuple[str, ...], after: float, hysteresis: float) -> Any:
-    from .video import Expectation
+    from .video import parse_expect
 
-    if not texts:
-        return None
-    out: dict[str, Any] = {}
-    for text in texts:
-        scope, _, spec = text.rpartition(":") if ":" in text else ("", "", text)
-        e = Expectation.parse(spec, min_duration=after, hysteresis=hysteresis)
-        if not scope:
-            return (
-                e
-                if len(texts) == 1
-                else _err(
-                    "--expect: give either one expectation for everything or NAME:90±30 per region"
-                )
-            )
-        out[scope] = e
-    return out
-
-
-def _err(message: str) -> Any:
-    raise FlowdirError(message)
+    return parse_expect(texts, min_duration=after, hysteresis=hysteresis)
 
 
 @cli.command()

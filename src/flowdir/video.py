@@ -47,6 +47,8 @@ __all__ = [
     "VideoResult",
     "analyze_video",
     "open_source",
+    "parse_expect",
+    "replay",
     "summarize",
     "track",
 ]
@@ -488,6 +490,27 @@ class Expectation:
                 "(or 90+-30), in degrees of the chosen reference"
             )
         return cls(float(m.group(1)), float(m.group(2)), **kwargs)
+
+
+def parse_expect(
+    texts: Sequence[str], *, min_duration: float = 0.5, hysteresis: float = 5.0
+) -> Expectation | dict[str, Expectation] | None:
+    """``["90±30"]`` → one :class:`Expectation` for every scope; ``["left:90±30", …]``
+    → one per named scope (``frame`` is the whole frame); ``[]`` → None."""
+    if not texts:
+        return None
+    out: dict[str, Expectation] = {}
+    for text in texts:
+        scope, _, spec = text.rpartition(":") if ":" in text else ("", "", text)
+        e = Expectation.parse(spec, min_duration=min_duration, hysteresis=hysteresis)
+        if not scope:
+            if len(texts) > 1:
+                raise FlowdirError(
+                    "--expect: give either one expectation for everything or NAME:90±30 per region"
+                )
+            return e
+        out[scope.strip()] = e
+    return out
 
 
 @dataclass
