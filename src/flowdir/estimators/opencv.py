@@ -207,7 +207,10 @@ def dis(
             getattr(obj, "set" + _DIS_KNOBS[k])(v)
         return obj
 
-    obj = call_opencv("dis", lambda: cached(("dis", preset, set_knobs), make))
+    # One instance per frame size: DIS lowers its finest scale for small frames and
+    # keeps it, so a shared instance would make results depend on earlier inputs.
+    key = ("dis", preset, set_knobs, frame0.shape[:2])
+    obj = call_opencv("dis", lambda: cached(key, make))
     # Never pass an output array: DIS would take it as the initial flow.
     return _flow(call_opencv("dis", lambda: obj.calc(frame0, frame1, None)))
 
