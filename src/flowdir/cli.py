@@ -643,6 +643,38 @@ def _print_pair(r: dict[str, Any]) -> None:
 # --- video -----------------------------------------------------------------------------
 
 
+def _parse_m_per_px(m_per_px: float | None, calibrate: str | None) -> float | None:
+    if m_per_px is not None and calibrate:
+        raise FlowdirError("give --m-per-px or --calibrate, not both")
+    if calibrate:
+        try:
+            x1, y1, x2, y2, metres = (float(v) for v in calibrate.split(","))
+        except ValueError:
+            raise FlowdirError(f"--calibrate {calibrate!r}: expected x1,y1,x2,y2,METRES") from None
+        m_per_px = motion.metres_per_pixel((x1, y1), (x2, y2), metres)
+    return m_per_px
+
+
+def _parse_grid(grid: str | None) -> tuple[int, int] | None:
+    if not grid:
+        return None
+    try:
+        r, c = (int(v) for v in grid.lower().split("x"))
+    except ValueError:
+        raise FlowdirError(f"--grid {grid!r}: expected ROWSxCOLS, e.g. 2x3") from None
+    return r, c
+
+
+def _parse_rois(rois: tuple[str, ...]) -> list[Any]:
+    from .field import Region
+
+    regions = []
+    for i, text in enumerate(rois):
+        reg = Region.parse(text)
+        regions.append(reg if reg.name else Region(f"roi{i + 1}", reg.rect, reg.polygon))
+    return regions
+
+
 def _parse_expect(texts: tuple[str, ...], after: float, hysteresis: float) -> Any:
     from .video import parse_expect
 
@@ -749,28 +781,11 @@ def video(
     \b
     Example:  flowdir video traffic.mp4 --expect 0±45 --out rows.csv --events alerts.csv
     """
-    from .field import Region
     from .video import analyze_video
 
-    if m_per_px is not None and calibrate:
-        raise FlowdirError("give --m-per-px or --calibrate, not both")
-    if calibrate:
-        try:
-            x1, y1, x2, y2, metres = (float(v) for v in calibrate.split(","))
-        except ValueError:
-            raise FlowdirError(f"--calibrate {calibrate!r}: expected x1,y1,x2,y2,METRES") from None
-        m_per_px = motion.metres_per_pixel((x1, y1), (x2, y2), metres)
-    grid_rc = None
-    if grid:
-        try:
-            r, c = (int(v) for v in grid.lower().split("x"))
-        except ValueError:
-            raise FlowdirError(f"--grid {grid!r}: expected ROWSxCOLS, e.g. 2x3") from None
-        grid_rc = (r, c)
-    regions = []
-    for i, text in enumerate(rois):
-        reg = Region.parse(text)
-        regions.append(reg if reg.name else Region(f"roi{i + 1}", reg.rect, reg.polygon))
+    m_per_px = _parse_m_per_px(m_per_px, calibrate)
+    grid_rc = _parse_grid(grid)
+    regions = _parse_rois(rois)
     progress, bar = _progress(quiet)
     try:
         result = analyze_video(
@@ -876,6 +891,239 @@ def _print_video(s: dict[str, Any], **files: str | None) -> None:
         rows.append(("stopped", f"{s['stopped']}: the results so far are kept"))
     rows += [("wrote", f) for f in files.values() if f]
     click.echo("\n".join(f"{k:<10} {v}" for k, v in rows))
+
+
+# --- batch -----------------------------------------------------------------------------
+
+
+@cli.command()
+@click.argument("inputs", nargs=-1, required=True)
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(file_okay=False),
+    help="Dataset folder (Parquet: rows/, events/, summary/). Re-run to resume.",
+)
+@click.option("--scheduler", metavar="ADDRESS", help="A running Dask cluster: tcp://host:8786.")
+@click.option("--workers", type=int, help="Local worker processes [default: one per core].")
+@click.option(
+    "--chunk-seconds",
+    type=float,
+    help="Split videos into chunks of at least this many seconds, analysed in parallel.",
+)
+@click.option(
+    "--method", default="fast", show_default=True, help="Preset or method (see 'flowdir methods')."
+)
+@click.option("--fps", type=float, help="Frame rate of image folders (each is one sequence).")
+@click.option(
+    "--step", type=int, default=1, show_default=True, help="Pairs are this many frames apart."
+)
+@click.option("--scale", "resize", type=float, help="Resize frames by this factor first.")
+@click.option("--reference", type=REFERENCE_CHOICE, default="right-ccw", show_default=True)
+@click.option(
+    "--roi",
+    "rois",
+    multiple=True,
+    metavar="[NAME=]x,y,w,h",
+    help="A region with its own rows (and alerts); repeatable.",
+)
+@click.option("--grid", metavar="RxC", help="Rows per grid cell too, e.g. 2x3.")
+@click.option(
+    "--expect",
+    "expects",
+    multiple=True,
+    metavar="[NAME:]DIR±TOL",
+    help="Expected direction, e.g. 90±30 (degrees in --reference).",
+)
+@click.option(
+    "--alert-after",
+    type=float,
+    default=0.5,
+    show_default=True,
+    help="Seconds a deviation (or a return) must last.",
+)
+@click.option(
+    "--hysteresis",
+    type=float,
+    default=5.0,
+    show_default=True,
+    help="Degrees inside the tolerance needed to end an alert.",
+)
+@click.option("--camera", type=CAMERA_CHOICE, default="affine", show_default=True)
+@click.option(
+    "--compensate",
+    is_flag=True,
+    help="Judge --expect on motion relative to the scene (moving camera).",
+)
+@click.option(
+    "--smooth",
+    type=int,
+    default=5,
+    show_default=True,
+    help="Pairs in the smoothed direction (circular moving mean).",
+)
+@click.option("--m-per-px", type=float, help="Metres per pixel: adds m/s and km/h.")
+@click.option(
+    "--calibrate",
+    metavar="x1,y1,x2,y2,METRES",
+    help="Two pixels a known distance apart (instead of --m-per-px).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
+@click.option("--quiet", is_flag=True, help="No progress bar or dashboard link.")
+def batch(
+    inputs: tuple[str, ...],
+    out: str,
+    scheduler: str | None,
+    workers: int | None,
+    chunk_seconds: float | None,
+    method: str,
+    fps: float | None,
+    step: int,
+    resize: float | None,
+    reference: str,
+    rois: tuple[str, ...],
+    grid: str | None,
+    expects: tuple[str, ...],
+    alert_after: float,
+    hysteresis: float,
+    camera: str,
+    compensate: bool,
+    smooth: int,
+    m_per_px: float | None,
+    calibrate: str | None,
+    as_json: bool,
+    quiet: bool,
+) -> None:
+    """Many videos on Dask into a Parquet dataset; re-running resumes.
+
+    INPUTS are video files, folders (searched recursively), globs, or manifest
+    CSVs with per-video options (see docs/batch.md). Exit code 1 when some videos
+    failed (their summary rows say why), 2 for a bad command line.
+
+    \b
+    Example:  flowdir batch clips/ --out dataset --expect 0±45 --chunk-seconds 60
+    """
+    from . import batch as batch_mod
+
+    bar = None
+    show = not quiet and sys.stderr.isatty()
+
+    def dashboard(link: str) -> None:
+        import importlib.util
+
+        if quiet:
+            return
+        note = "" if importlib.util.find_spec("bokeh") else " (install bokeh to open it)"
+        click.echo(f"flowdir: Dask dashboard {link}{note}", err=True)
+
+    def progress(p: Any) -> None:
+        nonlocal bar
+        if not show:
+            return
+        if bar is None:
+            bar = _BatchBar()
+        bar.update(p)
+
+    try:
+        result = batch_mod.run(
+            inputs,
+            out=out,
+            scheduler=scheduler,
+            workers=workers,
+            chunk_seconds=chunk_seconds,
+            method=method,
+            reference=reference,
+            regions=_parse_rois(rois),
+            grid=_parse_grid(grid),
+            expect=_parse_expect(expects, alert_after, hysteresis),
+            alert_after=alert_after,
+            hysteresis=hysteresis,
+            camera=None if camera == "none" else camera,
+            compensate=compensate,
+            smooth=smooth,
+            step=step,
+            scale=resize,
+            fps=fps,
+            m_per_px=_parse_m_per_px(m_per_px, calibrate),
+            progress=progress,
+            on_dashboard=dashboard,
+        )
+    except KeyboardInterrupt:
+        click.echo(
+            "flowdir: interrupted; what was finished is kept: run the same command to resume",
+            err=True,
+        )
+        raise click.exceptions.Exit(130) from None
+    finally:
+        if bar is not None:
+            bar.stop()
+    if as_json:
+        click.echo(
+            json.dumps(
+                {
+                    "out": str(result.out),
+                    "computed": result.computed,
+                    "skipped": result.skipped,
+                    "videos": result.summaries,
+                }
+            )
+        )
+    else:
+        _print_batch(result)
+    if result.failed:
+        raise click.exceptions.Exit(1)
+
+
+class _BatchBar:
+    """Two rich bars on stderr: videos and pairs (frames) done."""
+
+    def __init__(self) -> None:
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+        self.bar = Progress(
+            TextColumn("{task.description:<6}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            console=Console(stderr=True),
+            transient=True,
+        )
+        self.videos = self.bar.add_task("videos", total=None)
+        self.pairs = self.bar.add_task("frames", total=None)
+        self.bar.start()
+
+    def update(self, p: Any) -> None:
+        self.bar.update(self.videos, completed=p.videos_done, total=p.videos_total)
+        total = max(p.pairs_total, p.pairs_done) if p.pairs_total else None
+        self.bar.update(self.pairs, completed=p.pairs_done, total=total)
+
+    def stop(self) -> None:
+        self.bar.stop()
+
+
+def _print_batch(result: Any) -> None:
+    rows = []
+    for s in result.summaries:
+        if s["status"] == "ok":
+            d = s["dominant_direction_deg"]
+            what = (
+                "nothing moved"
+                if d is None
+                else f"{d:.1f}° {s['compass']}, {_fmt(s['speed'], 4)} {s['speed_unit']}"
+            )
+            what += f", {s['alerts']} alert{'s' * (s['alerts'] != 1)}"
+        else:
+            what = s["error"] or ""
+        rows.append((s["video"], s["status"], str(s["pairs"]), what))
+    width = max(len(r[0]) for r in rows)
+    for vid, status, pairs, what in rows:
+        click.echo(f"{vid:<{width}}  {status:<5}  {pairs:>6} pairs  {what}")
+    n = len(result.summaries)
+    click.echo(
+        f"{n} video{'s' * (n != 1)}: {len(result.computed)} analysed now, "
+        f"{len(result.skipped)} already done, {len(result.failed)} failed; "
+        f"{result.pairs} pairs in {result.seconds:.1f} s → {result.out} (rows/, events/, summary/)"
+    )
 
 
 # --- entry point -------------------------------------------------------------------
