@@ -56,6 +56,7 @@ from .video import EVENT_COLUMNS, IMAGE_EXTENSIONS, ROW_COLUMNS, Expectation, pa
 __all__ = [
     "MANIFEST_COLUMNS",
     "SUMMARY_COLUMNS",
+    "TOPIC",
     "VIDEO_EXTENSIONS",
     "BatchResult",
     "Job",
@@ -126,7 +127,9 @@ SUMMARY_COLUMNS = (
 )
 
 ROW_FILE_COLUMNS = ("path", *ROW_COLUMNS)
-_TOPIC = "flowdir-batch"  # worker → client messages: task starts and pairs done
+#: Dask event topic: chunk tasks log ``{"video", "chunk", "pairs"}`` as they go and
+#: ``{"start": True, "pid"}`` when they begin computing (``client.get_events(TOPIC)``).
+TOPIC = "flowdir-batch"
 _PART = "part-0.parquet"
 
 
@@ -351,8 +354,7 @@ class Job:
     @classmethod
     def make(cls, path: str, options: dict[str, Any]) -> Job:
         vid = video_id(path)
-        opts = {k: v for k, v in options.items() if v is not None}
-        return cls(vid, path, opts, _hash(vid, sorted(opts.items()))[:16])
+        return cls(vid, path, dict(options), _hash(vid, sorted(options.items()))[:16])
 
 
 def _plan(
@@ -459,7 +461,7 @@ def _report(msg: dict[str, Any]) -> None:
     try:
         from distributed import get_worker
 
-        get_worker().log_event(_TOPIC, msg)
+        get_worker().log_event(TOPIC, msg)
     except (ImportError, ValueError):
         pass  # not on a worker (called directly)
 
@@ -873,7 +875,7 @@ def _compute(
         result.dashboard = client.dashboard_link
         if on_dashboard is not None and result.dashboard:
             on_dashboard(result.dashboard)
-        client.subscribe_topic(_TOPIC, on_event)
+        client.subscribe_topic(TOPIC, on_event)
         probes = client.map(_probe, todo, key=[f"probe-{j.video}-{token}" for j in todo])
         futures: dict[Any, tuple[str, Job]] = {}
         pairs_total = 0
@@ -941,7 +943,7 @@ def _compute(
             report()
     finally:
         try:
-            client.unsubscribe_topic(_TOPIC)
+            client.unsubscribe_topic(TOPIC)
         except Exception:
             pass
         if own_client:
