@@ -326,10 +326,8 @@ def test_manifest_gives_per_video_options(cluster, clips, tmp_path):
     assert_same_rows(dataset_rows(out, seq), want.rows)
     regions = [Region.parse("left=0,0,64,96"), Region("roi2", (64, 0, 64, 96))]
     e = {"frame": Expectation(0, 45)}
-    want = analyze_video(
-        clips["rev"], start=0.5, end=2.5, regions=regions, expect=e, m_per_px=0.01,
-        method="dis-ultrafast",
-    )  # fmt: skip
+    opts = dict(start=0.5, end=2.5, regions=regions, expect=e, m_per_px=0.01)
+    want = analyze_video(clips["rev"], method="dis-ultrafast", **opts)
     got = dataset_rows(out, clips["rev"])
     assert_same_rows(got, want.rows)
     assert {r["scope"] for r in got} == {"frame", "left", "roi2"}
@@ -403,8 +401,8 @@ def test_cli_summary_and_exit_codes(cluster, clips, tmp_path):
 
 
 def test_cli_default_local_cluster(clips, tmp_path):
-    p = run_cli(clips["upleft"], "--out", tmp_path / "ds", "--workers", "1", "--method",
-                "dis-ultrafast")  # fmt: skip
+    args = ["--out", tmp_path / "ds", "--workers", "1", "--method", "dis-ultrafast"]
+    p = run_cli(clips["upleft"], *args)
     assert p.returncode == 0, p.stderr
     assert "dashboard http" in p.stderr
     assert "1 videos" not in p.stdout and "1 video: 1 analysed now" in p.stdout
@@ -422,3 +420,14 @@ def test_results_do_not_depend_on_what_a_worker_did_before():
     estimate(*small, method="dis-ultrafast")
     again = estimate(*big, method="dis-ultrafast")
     assert np.array_equal(first.dx, again.dx) and np.array_equal(first.dy, again.dy)
+
+
+def documented(table: str) -> list[str]:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "batch.md").read_text()
+    part = text.split(f"<!-- {table} -->")[1].split(f"<!-- /{table} -->")[0]
+    return re.findall(r"^\| `(\w+)` \|", part, flags=re.M)
+
+
+def test_tables_are_documented():
+    assert documented("summary") == list(batch.SUMMARY_COLUMNS)
+    assert documented("manifest") == list(batch.MANIFEST_COLUMNS)

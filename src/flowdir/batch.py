@@ -43,6 +43,7 @@ import re
 import shutil
 import time
 import uuid
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -485,9 +486,6 @@ def _probe(job: Job) -> dict[str, Any]:
     except Exception as exc:  # any unreadable input is that input's error, not the batch's
         return {"error": f"{job.path}: {type(exc).__name__}: {exc}"}
     info = src.info
-    close = getattr(src, "cap", None)
-    if close is not None:
-        close.release()
     return {"fps": info.fps, "duration": info.duration, "frames": info.frames}
 
 
@@ -632,12 +630,6 @@ def _summarize(job: Job, rows: list[dict[str, Any]], events: list[dict[str, Any]
     return s
 
 
-def _error_summary(job: Job, message: str) -> dict[str, Any]:
-    s = _summarize(job, [], [])
-    s.update(status="error", error=message, chunks=0, seconds=0.0)
-    return s
-
-
 # --- the run -----------------------------------------------------------------------------
 
 
@@ -779,6 +771,8 @@ def run(
         m_per_px=m_per_px,
         **params,
     )
+    if isinstance(inputs, str | Path):
+        inputs = [inputs]
     found = find_inputs(inputs, fps=fps, alert_after=alert_after, hysteresis=hysteresis)
     if not found:
         raise FlowdirError("no inputs given")
@@ -828,7 +822,12 @@ def run(
 
 def _client(scheduler: Any, workers: int | None) -> tuple[Any, Any]:
     """(client, cluster to close or None)."""
-    from distributed import Client, LocalCluster
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise FlowdirError(
+            "batch needs Dask: pip install 'flowdir[batch]' (dask[distributed])"
+        ) from None
 
     if scheduler is not None and not isinstance(scheduler, str):
         return scheduler, None
@@ -838,12 +837,11 @@ def _client(scheduler: Any, workers: int | None) -> tuple[Any, Any]:
         except OSError as exc:
             raise FlowdirError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     n = workers or len(os.sched_getaffinity(0))
-    cluster = LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        silence_logs=logging.ERROR,
-    )
+    with warnings.catch_warnings():  # "port 8787 is in use": it takes another, in the link
+        warnings.simplefilter("ignore", UserWarning)
+        cluster = LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR
+        )
     return Client(cluster, set_as_default=False), cluster
 
 
@@ -954,7 +952,8 @@ def _compute(
 
 def _fail(out: Path, job: Job, message: str) -> dict[str, Any]:
     """Record a video that failed before (or outside) its tasks could write it."""
-    s = _error_summary(job, message)
+    s = _summarize(job, [], [])
+    s.update(status="error", error=message, chunks=0, seconds=0.0)
     _remove(out, job.video)
     _write(out, "summary", job.video, [s], SUMMARY_COLUMNS)
     return {"video": job.video, **s}
