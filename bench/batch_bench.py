@@ -6,7 +6,8 @@ thread), warms the workers up, then times ``flowdir.batch.run`` on all clips int
 a fresh dataset, alternating the clusters so machine noise hits both alike.
 ``frames`` counts analysed frame pairs (each pair brings one new frame); ``cores
 used`` is the workers' CPU time over the wall time: below the worker count, the
-cores were busy with something else (other processes on the machine).
+cores were busy with something else (other processes on the machine); ``frames/CPU-s``
+equal across worker counts means parallel runs add no overhead.
 
     .venv/bin/python bench/batch_bench.py                  # 8 clips, 3 s, 320×240
     .venv/bin/python bench/batch_bench.py --size 640x480 --repeat 3
@@ -128,14 +129,17 @@ def main() -> None:
             for c in clusters.values():
                 c.close()
         base = statistics.median(times[counts[0]])
-        print("| workers | seconds | frames | frames/s | speed-up | worker CPU s | cores used |")
-        print("|---:|---:|---:|---:|---:|---:|---:|")
+        print(
+            "| workers | seconds | frames | frames/s | speed-up "
+            "| worker CPU s | cores used | frames/CPU-s |"
+        )
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|")
         for k in counts:
             t = statistics.median(times[k])
             c = statistics.median(cpu[k])
             print(
                 f"| {k} | {t:.2f} | {frames[k]} | {frames[k] / t:.1f} | {base / t:.2f}× "
-                f"| {c:.2f} | {c / t:.2f} |"
+                f"| {c:.2f} | {c / t:.2f} | {frames[k] / c:.1f} |"
             )
         print(
             f"\nmedian of {args.repeat} runs each; all runs (s): "
