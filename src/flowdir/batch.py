@@ -737,8 +737,10 @@ def run(
 
     Examples
     --------
-    >>> res = run(["clips/"], out="dataset", method="dis-ultrafast")  # doctest: +SKIP
-    >>> read("dataset", "summary").to_pandas()  # doctest: +SKIP
+    ::
+
+        res = run(["clips/"], out="dataset", method="fast", chunk_seconds=60)
+        read("dataset", "summary").to_pylist()  # one dict per video
     """
     from . import estimators
 
