@@ -431,3 +431,35 @@ def documented(table: str) -> list[str]:
 def test_tables_are_documented():
     assert documented("summary") == list(batch.SUMMARY_COLUMNS)
     assert documented("manifest") == list(batch.MANIFEST_COLUMNS)
+
+
+def test_cli_ctrl_c_then_resume(cluster, tmp_path):
+    path = reversing_clip(tmp_path / "v.mp4", shape=(240, 320))
+    out = tmp_path / "ds"
+    args = [
+        "--out",
+        out,
+        "--scheduler",
+        cluster,
+        "--method",
+        "dis-medium",
+        "--chunk-seconds",
+        "0.3",
+    ]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flowdir", "batch", str(path), *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 60
+    while time.time() < deadline and not list(out.glob("_work/*/*/chunk-*.parquet")):
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "run the same command to resume" in stderr
+    assert not list((out / "summary").glob("*"))
+    res = batch.run([path], out=out, scheduler=cluster, method="dis-medium", chunk_seconds=0.3)
+    assert res.chunks_reused >= 1 and res.summaries[0]["status"] == "ok"
+    assert [r["pair"] for r in dataset_rows(out, path)] == list(range(75))
