@@ -41,6 +41,7 @@ test: dev chromium
 bench: dev
 	$(BIN)/python bench/motion_bench.py
 	$(BIN)/python bench/web_load.py
+	$(BIN)/python bench/web_video_bench.py
 
 lint: dev
 	$(BIN)/ruff check src tests bench scripts

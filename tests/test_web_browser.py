@@ -407,7 +407,11 @@ def test_analyse_the_sample_clip(analyze, server, tmp_path):
     page.check("#source-sample")
     page.locator("#roi-wrap").wait_for(state="visible")  # the sample's first frame
     assert "320 × 240 px" in text(page, "#source-info")
-    assert page.input_value("#expect-dir") == "26.57"  # prefilled for the sample
+    expect(page.locator("#expect-dir")).to_have_value("26.57")  # prefilled: the sample's truth
+    page.select_option("#reference", "up-cw")  # as a compass bearing: atan2(2, 1) from up
+    expect(page.locator("#expect-dir")).to_have_value(f"{90 - direction:.2f}")
+    page.select_option("#reference", "right-ccw")
+    expect(page.locator("#expect-dir")).to_have_value(f"{direction:.2f}")
     page.select_option("#method", "fast")
     page.click("#start-button")
     seen = progress_until_done(page)

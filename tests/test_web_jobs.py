@@ -91,6 +91,17 @@ def test_job_runs_and_its_result_is_stored(store):
     assert result.rows == ROWS and result.events == [{"kind": "start", "t": 0}]
 
 
+def test_undefined_numbers_are_stored_as_null(store):
+    nan = float("nan")
+    out = JobResult({"d": nan, "ok": 1.5}, [{"v": float("inf"), "w": [nan, 2.0]}], [])
+    m = manager(store, lambda path, **_: out)
+    job = done(m, m.submit(upload(store)).id)
+    m.shutdown()
+    assert job.state == "succeeded"
+    got = store.result(job.id)
+    assert got.summary == {"d": None, "ok": 1.5} and got.rows == [{"v": None, "w": [None, 2.0]}]
+
+
 def test_runner_may_return_any_object_with_summary_rows_events(store):
     out = types.SimpleNamespace(summary={"n": 1}, rows=({"a": 1},), events=())
     m = manager(store, lambda path, **_: out)

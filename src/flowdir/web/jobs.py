@@ -401,8 +401,8 @@ class JobStore:
     # -- results --
 
     def save_result(self, job_id: str, result: JobResult, **job_values: Any) -> None:
-        """Store a result and update the job in one transaction."""
-        data = (json.dumps(result.summary), json.dumps(result.rows), json.dumps(result.events))
+        """Store a result and update the job in one transaction (NaN and ±inf become null)."""
+        data = (_json(result.summary), _json(result.rows), _json(result.events))
         sets = ", ".join(f"{k}=?" for k in job_values)
         with self._tx() as db:
             db.execute("INSERT OR REPLACE INTO results VALUES (?, ?, ?, ?)", (job_id, *data))
@@ -687,6 +687,24 @@ class JobManager:
     def _sweep(self) -> None:
         while not self._stop.wait(self.cleanup_every_s):
             self.store.cleanup(self.keep_s)
+
+
+def _json(value: Any) -> str:
+    """Strict JSON: what a page or json.loads elsewhere can read back."""
+    try:
+        return json.dumps(value, allow_nan=False)
+    except ValueError:  # a NaN somewhere: rare, so only then walk the value
+        return json.dumps(_finite(value), allow_nan=False)
+
+
+def _finite(v: Any) -> Any:
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_finite(x) for x in v]
+    return v
 
 
 def _reason(exc: BaseException) -> str:

@@ -16,7 +16,7 @@
   };
   const ERROR_BOXES = ["video-file", "image0", "image1", "pair-fps", "roi", "expect", "method",
     "reference", "start", "end", "step", "smooth", "m-per-px"];
-  const SAMPLE_EXPECT = ["26.57", "30"]; // the sample's true forward direction (see Help)
+  const SAMPLE_TOLERANCE = "30";
   const NUMBER = /^[+-]?(\d+(\.\d*)?|\.\d+)(e[+-]?\d+)?$/i;
 
   const state = {
@@ -30,6 +30,7 @@
     job: null, // {id, events}
     abort: null,
     results: null,
+    prefilled: false, // the expected direction is the sample's truth, not the user's
   };
 
   // --- formatting ------------------------------------------------------------------
@@ -114,10 +115,29 @@
       return;
     }
     if (state.source !== "sample") return;
-    if (!$("expect-dir").value && !$("expect-tol").value) {
-      [$("expect-dir").value, $("expect-tol").value] = SAMPLE_EXPECT;
-    }
+    if (!$("expect-dir").value && !$("expect-tol").value) state.prefilled = true;
+    if (state.prefilled) prefillExpect();
     showUpload(state.sample);
+  }
+
+  // The sample's true forward direction in the chosen reference, as the calculator
+  // (POST /api/v1/motion) gives it for its displacement per frame.
+  async function prefillExpect() {
+    const [dx, dy] = state.sample.truth.velocity_px_per_frame;
+    const reference = $("reference").value;
+    try {
+      const r = await fetch("/api/v1/motion", {
+        method: "POST",
+        headers: { "Content-Type": "application/json" },
+        body: JSON.stringify({ dx, dy, reference }),
+      });
+      const m = await r.json();
+      if (!r.ok || !state.prefilled || $("reference").value !== reference) return;
+      $("expect-dir").value = m.direction_deg.toFixed(2);
+      $("expect-tol").value = SAMPLE_TOLERANCE;
+    } catch {
+      // no prefill then; the fields stay as they are
+    }
   }
 
   function describe(info) {
@@ -745,6 +765,12 @@
         if (i === 0 && state.images[0]) previewImage(state.images[0]);
       });
     }
+    for (const id of ["expect-dir", "expect-tol"]) {
+      $(id).addEventListener("input", () => { state.prefilled = false; });
+    }
+    $("reference").addEventListener("change", () => {
+      if (state.prefilled && state.source === "sample" && state.sample) prefillExpect();
+    });
     $("start-button").addEventListener("click", start);
     $("cancel-button").addEventListener("click", cancel);
     wireRoi();
