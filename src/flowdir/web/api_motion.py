@@ -131,22 +131,15 @@ def _col(a: Any, n: int) -> list:
     return arr.tolist()
 
 
-def _component(u: float, name: str) -> tuple[int, str]:
-    sign = round(u)
-    return sign, ("" if sign > 0 else "−") + name
-
-
 @functools.cache
 def _projection(reference: str, y_axis: str) -> tuple[tuple[str, int, int], ...]:
     """For p (along 0°) and q (along +90°): (text, 0 for Δx or 1 for Δy, sign)."""
     out = []
-    for angle in (0.0, 90.0):
-        ux, uy = motion.unit_vector(angle, reference=reference, y_axis=y_axis)
-        # The two unit vectors are axis-aligned: exactly one component is ±1.
-        (sign, text), index = (
-            (_component(ux, "Δx"), 0) if abs(ux) > 0.5 else (_component(uy, "Δy"), 1)
-        )
-        out.append((text, index, sign))
+    for term in motion.components(reference, y_axis):  # e.g. ("dx", "-dy")
+        name = term.lstrip("-")
+        sign = -1 if term.startswith("-") else 1
+        text = ("−" if sign < 0 else "") + {"dx": "Δx", "dy": "Δy"}[name]
+        out.append((text, ("dx", "dy").index(name), sign))
     return tuple(out)
 
 
@@ -182,13 +175,6 @@ def _screen(reference: str, direction: float | None) -> dict[str, Any]:
     return out
 
 
-def _velocity_sigma(v: Any, step: Any, sigma_px: Any, sigma_dt: Any) -> Any:
-    """1σ of a velocity component v = d/dt: hypot(σ_px/dt, v·σ_dt/dt)."""
-    step = 1.0 if step is None else np.asarray(step, dtype=float)
-    st = 0.0 if sigma_dt is None else np.asarray(sigma_dt, dtype=float)
-    return np.hypot(np.asarray(sigma_px, dtype=float) / step, np.asarray(v) * st / step)
-
-
 def motion_answer(req: MotionRequest) -> dict[str, Any]:
     """The JSON answer for a request (see the module docstring)."""
     n = _lengths(req)
@@ -218,9 +204,6 @@ def motion_answer(req: MotionRequest) -> dict[str, Any]:
             formula=_direction_formula(req.reference, req.y_axis, req.dx, req.dy),
             screen=_screen(req.reference, out["direction_deg"]),
         )
-        if sig:
-            out["vx_sigma"] = _num(float(_velocity_sigma(m.vx, step, req.sigma_px, req.sigma_dt)))
-            out["vy_sigma"] = _num(float(_velocity_sigma(m.vy, step, req.sigma_px, req.sigma_dt)))
         return out
     ref = motion.REFERENCES[m.reference]
     deg = motion.to_degrees(m.direction, m.units)
@@ -244,8 +227,8 @@ def motion_answer(req: MotionRequest) -> dict[str, Any]:
         out["speed_sigma"] = _col(m.speed_sigma, n)
         out["direction_sigma_deg"] = _col(motion.to_degrees(m.direction_sigma, m.units), n)
         out["direction_determined"] = _col(m.determined, n)
-        out["vx_sigma"] = _col(_velocity_sigma(m.vx, step, req.sigma_px, req.sigma_dt), n)
-        out["vy_sigma"] = _col(_velocity_sigma(m.vy, step, req.sigma_px, req.sigma_dt), n)
+        out["vx_sigma"] = _col(m.vx_sigma, n)
+        out["vy_sigma"] = _col(m.vy_sigma, n)
     return out
 
 
