@@ -481,6 +481,7 @@ def test_analyse_two_images_with_a_region(analyze, tmp_path):
     for pic in ("#pic-color", "#pic-arrows", "#pic-rose"):
         assert page.locator(pic).evaluate("img => img.complete && img.naturalWidth > 0"), pic
     assert page.locator("#download-list a[data-kind=json]").count() == 1
+    page.screenshot(path=tmp_path / "analyze-pair-moving.png", full_page=True)
     # the right half stands still: a region there finds (next to) no motion
     page.fill("#roi", "180,20,120,200")
     page.click("#start-button")

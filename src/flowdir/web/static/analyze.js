@@ -522,6 +522,11 @@
       return;
     }
     const s = res.summary;
+    if (!s.pairs) {
+      busy(false);
+      formError("No pair of frames was analysed: the video (or the chosen time range) holds fewer than two frames.");
+      return;
+    }
     busy(false, `Done: ${s.pairs} pairs in ${num(s.seconds, 3)} s (${num(s.fps_processed, 3)} pairs/s).`);
     renderVideo(res, options);
   }
