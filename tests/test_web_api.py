@@ -339,7 +339,8 @@ def test_serve_command_is_registered():
 
     out = CliRunner().invoke(cli, ["serve", "--help"])
     assert out.exit_code == 0
-    for opt in ("--host", "--port", "--data-dir", "--max-upload-mb", "--jobs", "--keep-days"):
+    for opt in ("--host", "--port", "--data-dir", "--max-upload-mb", "--jobs", "--keep-days",
+                "--loop", "--http"):  # fmt: skip
         assert opt in out.output
     assert "127.0.0.1" in out.output and "8000" in out.output
 
