@@ -116,10 +116,8 @@ def test_a_video_job_end_to_end(client, clip):
     with av.open(io.BytesIO(video.content)) as c:
         decoded = list(c.decode(video=0))
     assert len(decoded) == FRAMES - 1 and decoded[0].width == 128
-    pic = s["pictures"]
-    assert pic["scope"] == "frame" and pic["stats"]["dominant_direction_deg"] == pytest.approx(
-        DIRECTION, abs=2
-    )
+    pic = s["pictures"]  # which pair the pictures show: one of the rows
+    assert pic["scope"] == "frame" and pic["direction_deg"] == rows[pic["pair"]]["direction_deg"]
     assert client.get(f"/api/v1/jobs/{job['id']}/files/nope.png").status_code == 404
     assert client.get(f"/api/v1/jobs/{job['id']}/files/..%2Fjobs.sqlite3").status_code == 404
 

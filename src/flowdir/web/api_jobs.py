@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import csv
+import functools
 import io
 import json
 import re
@@ -16,6 +17,7 @@ from collections.abc import AsyncIterator, Iterator
 from pathlib import PurePath
 from typing import Any, Literal
 
+import anyio
 from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
@@ -118,13 +120,14 @@ def _checked(manager: JobManager, options: dict[str, Any]) -> dict[str, Any]:
 @router.post(
     "",
     status_code=202,
-    summary="Upload a file and queue a job on it",
+    summary="Queue a video analysis on an upload (or a stored upload, or the sample clip)",
     openapi_extra=_UPLOAD_BODY,
     responses={
         202: {"description": "The job, queued."},
+        404: {"description": "No stored upload with that id."},
         413: {"description": "The upload is larger than the server's limit."},
+        422: {"description": "No file, or a bad option; `field` names it (options.NAME)."},
         429: {"description": "Too many jobs are waiting."},
-        503: {"description": "This build cannot run such jobs."},
     },
 )
 async def create_job(request: Request) -> JSONResponse:
@@ -270,9 +273,8 @@ async def job_results(
             headers={"Content-Disposition": f'attachment; filename="{stem}-flowdir.csv"'},
         )
     folder = store.files_dir(job_id)
-    files = (
-        sorted(p.name for p in folder.iterdir() if _FILE.match(p.name)) if folder.is_dir() else []
-    )
+    files = {p.name for p in folder.iterdir() if _FILE.match(p.name)} if folder.is_dir() else set()
+    files = sorted(files | set(_deferred(request, result)))
     return JSONResponse(
         {
             "job": job.to_dict(),
@@ -291,15 +293,37 @@ async def job_results(
     responses={200: {"content": {"image/png": {}, "video/mp4": {}}}},
 )
 async def job_file(request: Request, job_id: str, name: str) -> FileResponse:
+    """Files the runner wrote, or draws when first asked (see ``Runner.render_file``)."""
     job = _job(request, job_id)
-    path = _manager(request).store.files_dir(job_id) / name
+    store = _manager(request).store
+    path = store.files_dir(job_id) / name
+    if not job.done:
+        why = f"job {job_id} is {job.state}; its files come when it is done"
+        raise ApiError(409, why, "job_id")
+    if _FILE.match(name) and not path.is_file() and job.state == "succeeded":
+        result = await run_in_threadpool(store.result, job_id)
+        if result is not None and name in _deferred(request, result):
+            draw = functools.partial(
+                _manager(request).runner.render_file,
+                name,
+                job=job,
+                result=result,
+                upload=store.upload_path(job),
+                outdir=store.files_dir(job_id),
+            )
+            try:
+                await anyio.to_thread.run_sync(draw, limiter=request.app.state.flow_limiter)
+            except (FlowdirError, OSError) as exc:
+                why = f"job {job_id} cannot draw {name} any more: {exc}"
+                raise ApiError(410, why, "name") from None
     if not _FILE.match(name) or not path.is_file():
         raise ApiError(404, f"job {job_id} has no file {name!r}", "name")
-    if not job.done:
-        raise ApiError(
-            409, f"job {job_id} is {job.state}; its files come when it is done", "job_id"
-        )
     return FileResponse(path, headers={"Cache-Control": "private, max-age=3600"})
+
+
+def _deferred(request: Request, result: Any) -> tuple[str, ...]:
+    names = getattr(_manager(request).runner, "deferred_files", None)
+    return () if names is None else tuple(names(result))
 
 
 def _csv(rows: list[dict[str, Any]]) -> Iterator[str]:

@@ -35,7 +35,8 @@ _MOTION_FIELDS = {
 _FIELD_RE = re.compile(r"\b(" + "|".join(_MOTION_FIELDS) + r")\b")
 
 _CODES = {400: "bad_request", 404: "not_found", 405: "method_not_allowed", 409: "conflict",
-          413: "too_large", 422: "invalid_input", 429: "busy", 503: "unavailable"}  # fmt: skip
+          410: "gone", 413: "too_large", 422: "invalid_input", 429: "busy",
+          503: "unavailable"}  # fmt: skip
 
 
 class ApiError(Exception):

@@ -83,8 +83,10 @@ class Runner(Protocol):
     the client's name of the upload (for titles and messages; ``path`` has a
     generated one). It should stop
     soon after ``cancel`` is set; ``progress`` raises :class:`JobCancelled` then.
-    An optional attribute ``check_options(options) -> options`` vets a job's
-    options before it is queued (raising ``FlowdirError`` for bad ones).
+    Optional attributes: ``check_options(options) -> options`` vets a job's
+    options before it is queued (raising ``FlowdirError`` for bad ones);
+    ``deferred_files(result) -> names`` and ``render_file(name, job=, result=,
+    upload=, outdir=)`` name files drawn only when first asked for, and draw one.
     """
 
     def __call__(

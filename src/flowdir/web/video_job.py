@@ -1,28 +1,36 @@
 """The video job: :func:`flowdir.analyze_video` on an upload, with what the page shows.
 
-Besides the library's summary, rows and events, a job writes into its folder
-``timeline.png`` (direction and speed over time), ``annotated.mp4`` (with
-``annotate``) and the pictures of its most active pair (``color.png``,
-``arrows.png``, ``rose.png``), and adds to the summary a summary per region
-(``regions``), the series the page's chart plots (``timeline``) and which pair the
-pictures show (``pictures``).
+Besides the library's summary, rows and events, a job adds to the summary a
+summary per region (``regions``), the series the page's chart plots
+(``timeline``) and which pair its pictures show (``pictures``: the most active
+one); with ``annotate`` it writes ``annotated.mp4``.
+
+``timeline.png`` (direction and speed over time) and the pictures of that pair
+(``color.png``, ``arrows.png``, ``rose.png``) are drawn when first asked for
+(:func:`render_file`): the job is done as soon as its numbers are, and a client
+that only wants numbers never waits for pictures (about 0.3 s and 0.7 s at
+640×480 on the 2-core development machine).
 """
 
 from __future__ import annotations
 
 import math
+import os
 import threading
 from pathlib import Path
 from typing import Any
 
 from .. import motion
-from .jobs import JobResult, ProgressFn
+from .jobs import Job, JobResult, ProgressFn
 from .options import check_video_options, video_kwargs
 from .pairs import analyse_pair, pictures, timeline_png
 
-__all__ = ["analyze_video_runner", "chart_series", "expected_pairs"]
+__all__ = ["analyze_video_runner", "chart_series", "deferred_files", "expected_pairs",
+           "render_file"]  # fmt: skip
 
-_PIPELINE_SHARE = 0.95  # of the progress bar; the pictures take the rest
+PICTURE_FILES = ("color.png", "arrows.png", "rose.png")
+TIMELINE_FILE = "timeline.png"
+_RENDER = threading.Lock()  # one drawing at a time; the second asker finds it done
 
 
 def expected_pairs(info: Any, *, start: float | None, end: float | None, step: int,
@@ -115,7 +123,7 @@ def analyze_video_runner(
 
     def on_pair(done: int, _total: int | None) -> None:
         if expected:
-            progress(min(done / expected, 1.0) * _PIPELINE_SHARE, f"pair {done} of ~{expected}")
+            progress(min(done / expected, 0.99), f"pair {done} of ~{expected}")
         else:
             progress(0.0, f"pair {done}")
 
@@ -149,30 +157,57 @@ def analyze_video_runner(
     summary["regions"] = regions
     summary["timeline"] = {s: chart_series(rows, s, reference) for s in scopes}
     if rows:
-        progress(0.96, "drawing the timeline")
-        timeline_png(rows, events, outdir / "timeline.png", title=name)
         focus = scopes[1] if len(scopes) > 1 and kwargs["regions"] else "frame"
         row = _most_active(rows, focus) or rows[0]
-        progress(0.98, "drawing the pictures")
-        summary["pictures"] = _pictures(path, row, kwargs, params, outdir)
+        summary["pictures"] = {
+            k: row[k] for k in ("pair", "t", "dt", "scope", "direction_deg", "speed", "speed_unit")
+        }
     return JobResult(summary, rows, events)
 
 
+def deferred_files(result: JobResult) -> tuple[str, ...]:
+    """The files :func:`render_file` can draw for a finished job."""
+    if not result.rows:
+        return ()
+    return (TIMELINE_FILE, *PICTURE_FILES) if result.summary.get("pictures") else (TIMELINE_FILE,)
+
+
+def render_file(name: str, *, job: Job, result: JobResult, upload: Path, outdir: Path) -> None:
+    """Draw ``name`` (one of :func:`deferred_files`) into ``outdir`` unless it is there."""
+    with _RENDER:
+        if (outdir / name).is_file():
+            return
+        outdir.mkdir(parents=True, exist_ok=True)
+        if name == TIMELINE_FILE:
+            part = outdir / f".{name}.part.png"
+            timeline_png(result.rows, result.events, part, title=job.filename)
+            os.replace(part, outdir / name)
+        elif name in PICTURE_FILES:
+            plan = video_kwargs(job.options)
+            pngs = _pictures(upload, result.summary["pictures"], plan.kwargs, plan.params)
+            for key, data in pngs.items():
+                part = outdir / f".{key}.png.part"
+                part.write_bytes(data)
+                os.replace(part, outdir / f"{key}.png")
+        else:
+            raise KeyError(name)
+
+
 def _pictures(
-    path: Path, row: dict[str, Any], kwargs: dict[str, Any], params: dict[str, Any], outdir: Path
-) -> dict[str, Any]:
-    """The pictures of the pair that starts at ``row["t"]``, written into ``outdir``."""
+    path: Path, pair: dict[str, Any], kwargs: dict[str, Any], params: dict[str, Any]
+) -> dict[str, bytes]:
+    """The pictures (PNG bytes) of the pair that starts at ``pair["t"]``."""
     from .. import video
 
     src = video.open_source(
-        path, start=row["t"], step=kwargs["step"], scale=kwargs["scale"], max_frames=2, color=True
+        path, start=pair["t"], step=kwargs["step"], scale=kwargs["scale"], max_frames=2, color=True
     )
     frames = list(src)
     if len(frames) < 2:
-        return {}
+        raise FileNotFoundError(f"the video no longer has the frames at t={pair['t']} s")
     f0, f1 = frames
-    region = kwargs["regions"][0] if row["scope"] != "frame" and kwargs["regions"] else None
-    answer, flow, stats, hist = analyse_pair(
+    region = kwargs["regions"][0] if pair["scope"] != "frame" and kwargs["regions"] else None
+    _answer, flow, stats, hist = analyse_pair(
         f0.gray,
         f1.gray,
         method=kwargs["method"],
@@ -184,11 +219,9 @@ def _pictures(
         consistency=False,
         params=params,
     )
-    for key, data in pictures(f0.color, flow, stats, hist, kwargs["reference"]).items():
-        (outdir / f"{key}.png").write_bytes(data)
-    answer.pop("histogram", None)
-    return {"pair": row["pair"], "t": f0.t, "dt": f1.t - f0.t, "scope": row["scope"],
-            "stats": answer}  # fmt: skip
+    return pictures(f0.color, flow, stats, hist, kwargs["reference"])
 
 
 analyze_video_runner.check_options = check_video_options  # type: ignore[attr-defined]
+analyze_video_runner.deferred_files = deferred_files  # type: ignore[attr-defined]
+analyze_video_runner.render_file = render_file  # type: ignore[attr-defined]

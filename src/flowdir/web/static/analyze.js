@@ -671,7 +671,7 @@
     const p = s.pictures;
     showPictures(
       { color: files["color.png"], arrows: files["arrows.png"], rose: files["rose.png"] },
-      p ? `Pictures of the most active pair: t = ${secs(p.t)} to ${secs(p.t + p.dt)} (${deg(p.stats.dominant_direction_deg)}, ${num(p.stats.speed)} ${p.stats.speed_unit}).` : "",
+      p ? `Pictures of the most active pair: t = ${secs(p.t)} to ${secs(p.t + p.dt)} (${deg(p.direction_deg)}, ${num(p.speed)} ${p.speed_unit}).` : "",
     );
     const id = res.job.id;
     const stem = (res.job.filename || "video").replace(/\.[^.]*$/, "");
