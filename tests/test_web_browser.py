@@ -427,8 +427,9 @@ def test_analyse_the_sample_clip(analyze, server, tmp_path):
     assert page.locator("#timeline .shapelayer path").count() >= 1
     rows = page.locator("#alerts-table tbody tr")
     assert rows.count() == 1 and rows.first.locator("td").first.inner_text() == "2.80 s"
-    for pic in ("#pic-color", "#pic-arrows", "#pic-rose"):
-        assert page.locator(pic).evaluate("img => img.complete && img.naturalWidth > 0"), pic
+    for pic in ("#pic-color", "#pic-arrows", "#pic-rose"):  # drawn on first request
+        expect(page.locator(pic)).to_have_js_property("complete", True, timeout=20_000)
+        assert page.locator(pic).evaluate("img => img.naturalWidth > 0"), pic
     # downloads: each link answers; the CSV one downloads the rows
     links = {a.get_attribute("data-kind"): a.get_attribute("href")
              for a in page.locator("#download-list a").all()}  # fmt: skip
