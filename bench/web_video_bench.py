@@ -8,8 +8,9 @@ background, at ``--size`` for ``--seconds``), then, alternating, ``--repeat`` ti
 * **job** — ``flowdir serve`` (started once, before the clock) on loopback: upload the
   clip with ``POST /api/v1/jobs`` (``{"method": M}``), poll ``GET /api/v1/jobs/{id}``
   every 50 ms until it is done; wall time from the upload's first byte to "succeeded".
-  A job does more than the CLI: it keeps every row (stored as JSON in SQLite), draws the
-  timeline and the pictures of one pair.
+  A job does more than the CLI: it keeps every row (stored as JSON in SQLite) and the
+  series of the page's chart. The pictures of one pair and the timeline PNG are drawn
+  when first asked for; their times are printed apart.
 
 Both report ``fps_processed`` too: pairs per second inside ``analyze_video``'s loop,
 without start-up or the job's extras. Prints a table; the target is job ≥ 0.9 × CLI
@@ -92,8 +93,13 @@ def run_job(http: httpx.Client, clip: Path, method: str) -> dict:
     if job["state"] != "succeeded":
         raise SystemExit(f"the job {job['state']}: {job['error']}")
     s = http.get(f"/api/v1/jobs/{job_id}/results").json()["summary"]
+    drawn = {}
+    for name in ("color.png", "timeline.png"):  # drawn on first request (color: all 3 pictures)
+        t1 = time.perf_counter()
+        http.get(f"/api/v1/jobs/{job_id}/files/{name}").raise_for_status()
+        drawn[name] = time.perf_counter() - t1
     http.delete(f"/api/v1/jobs/{job_id}")
-    return {"wall": wall, "pairs": s["pairs"], "loop_fps": s["fps_processed"]}
+    return {"wall": wall, "pairs": s["pairs"], "loop_fps": s["fps_processed"], "drawn": drawn}
 
 
 def main() -> None:
@@ -138,6 +144,11 @@ def main() -> None:
         best[name] = (pairs / walls[0], loop)
         print(f"{name:<34} {pairs:>6} {walls[0]:>7.2f} {walls[len(walls) // 2]:>9.2f} "
               f"{pairs / walls[0]:>8.1f} {loop:>13.1f}")  # fmt: skip
+    drawn = runs["job (POST /api/v1/jobs → done)"]
+    for name in ("color.png", "timeline.png"):
+        times = sorted(r["drawn"][name] for r in drawn)
+        what = "the 3 pictures of a pair" if name == "color.png" else "the timeline PNG"
+        print(f"  then, on first request: {what}, median {times[len(times) // 2]:.2f} s")
     (cli, cli_loop), (job, job_loop) = best.values()
     verdict = "met" if job >= 0.9 * cli else "MISSED"
     print(f"\njob / CLI, end to end (best runs): {job / cli:.2f} (target ≥ 0.9: {verdict})")
