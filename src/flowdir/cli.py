@@ -1090,12 +1090,8 @@ def batch(
     show = not quiet and sys.stderr.isatty()
 
     def dashboard(link: str) -> None:
-        import importlib.util
-
-        if quiet:
-            return
-        note = "" if importlib.util.find_spec("bokeh") else " (install bokeh to open it)"
-        click.echo(f"flowdir: Dask dashboard {link}{note}", err=True)
+        if not quiet:
+            click.echo(f"flowdir: Dask dashboard {link}", err=True)
 
     def progress(p: Any) -> None:
         nonlocal bar
