@@ -79,7 +79,7 @@ print(json.dumps(out))
 
 
 def make_clip(path: Path, name: str, frames: int) -> Path:
-    (vel, pan, bg) = CLIPS[name]
+    vel, pan, bg = CLIPS[name]
     fg = Texture.random(11, mean=140.0)
     back = Texture.random(12, mean=110.0) if bg else None
     scene = Scene(SHAPE, fg, back, vel, pan, radius=130.0, center=(200.0, 260.0))
@@ -102,7 +102,7 @@ def make_clip(path: Path, name: str, frames: int) -> Path:
 
 def truth(name: str) -> dict[str, tuple[float, float]]:
     """True (direction°, speed px/s) of what each clip's numbers should report."""
-    vel, pan, bg = CLIPS[name]
+    vel, pan, _ = CLIPS[name]
 
     def ds(v):
         return (float(motion.direction(*v)), math.hypot(*v) * FPS)
@@ -130,8 +130,18 @@ def accuracy(clips: dict[str, Path], method: str) -> list[tuple]:
                 s = [r["object_speed"] for r in frame]
             derr = [abs(float(motion.angle_difference(x, tdir))) for x in d if x is not None]
             serr = [abs(x / tspeed - 1) * 100 for x in s]
-            rows.append((name, what, tdir, tspeed, statistics.median(derr), max(derr),
-                         statistics.median(serr), max(serr)))
+            rows.append(
+                (
+                    name,
+                    what,
+                    tdir,
+                    tspeed,
+                    statistics.median(derr),
+                    max(derr),
+                    statistics.median(serr),
+                    max(serr),
+                )
+            )
     return rows
 
 
@@ -147,8 +157,9 @@ def motionflow_env(work: Path) -> Path | None:
     if not py.exists():
         print("creating a venv for motionflow (pip install motionflow) …", flush=True)
         subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-        p = subprocess.run([str(py), "-m", "pip", "install", "-q", "motionflow"],
-                           capture_output=True, text=True)
+        p = subprocess.run(
+            [str(py), "-m", "pip", "install", "-q", "motionflow"], capture_output=True, text=True
+        )
         if p.returncode != 0:
             print(f"motionflow could not be installed: {p.stderr.strip()[-300:]}")
             return None
@@ -175,16 +186,30 @@ def main() -> None:
     pairs = args.frames - 1
 
     print(f"\n## accuracy, method {args.method}, {SHAPE[1]}×{SHAPE[0]}, {pairs} pairs per clip\n")
-    print("| clip | what | true dir ° | true px/s | median dir err ° | max dir err ° "
-          "| median speed err % | max speed err % |")
+    print(
+        "| clip | what | true dir ° | true px/s | median dir err ° | max dir err ° "
+        "| median speed err % | max speed err % |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for r in accuracy(clips, args.method):
-        print(f"| {r[0]} | {r[1]} | {r[2]:.2f} | {r[3]:.1f} | {r[4]:.3f} | {r[5]:.3f} | "
-              f"{r[6]:.3f} | {r[7]:.3f} |")
+        print(
+            f"| {r[0]} | {r[1]} | {r[2]:.2f} | {r[3]:.1f} | {r[4]:.3f} | {r[5]:.3f} | "
+            f"{r[6]:.3f} | {r[7]:.3f} |"
+        )
 
     clip = str(clips["texture"])
-    ours = [sys.executable, "-m", "flowdir", "video", clip, "--method", args.method,
-            "--out", str(work / "rows.csv"), "--quiet"]
+    ours = [
+        sys.executable,
+        "-m",
+        "flowdir",
+        "video",
+        clip,
+        "--method",
+        args.method,
+        "--out",
+        str(work / "rows.csv"),
+        "--quiet",
+    ]
     bare = [sys.executable, "-c", BARE, clip]
     t_ours, t_bare = [], []
     timed(bare)  # warm the page cache and imports
@@ -196,8 +221,10 @@ def main() -> None:
     print("| command | s | pairs/s | ratio to bare loop |")
     print("|---|---|---|---|")
     print(f"| bare loop (PyAV + gray + DIS ultrafast) | {mb:.2f} | {pairs / mb:.1f} | 1.00 |")
-    print(f"| flowdir video --method {args.method} --out rows.csv | {mo:.2f} | {pairs / mo:.1f} "
-          f"| {mb / mo:.2f} |")
+    print(
+        f"| flowdir video --method {args.method} --out rows.csv | {mo:.2f} | {pairs / mo:.1f} "
+        f"| {mb / mo:.2f} |"
+    )
 
     if args.no_motionflow:
         return
@@ -207,24 +234,35 @@ def main() -> None:
     mf = [str(venv / "bin" / "motionflow"), clip, "-o", str(work / "mf_out.mp4")]
     t_mf = [timed(mf) for _ in range(max(1, args.repeats - 1))]
     mm = statistics.median(t_mf)
-    p = subprocess.run([str(venv / "bin" / "python"), "-c", MF_FLOWS, clip],
-                       capture_output=True, text=True, check=True)
+    p = subprocess.run(
+        [str(venv / "bin" / "python"), "-c", MF_FLOWS, clip],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     flows = json.loads(p.stdout)
     tdir, tspeed = truth("texture")["frame"]
-    mf_d = [abs(float(motion.angle_difference(motion.direction(dx, dy), tdir)))
-            for dx, dy, _ in flows]
+    mf_d = [
+        abs(float(motion.angle_difference(motion.direction(dx, dy), tdir))) for dx, dy, _ in flows
+    ]
     mf_s = [abs(m * FPS / tspeed - 1) * 100 for _, _, m in flows]
     ours_res = analyze_video(clip, method=args.method)
     od = [abs(float(motion.angle_difference(r["direction_deg"], tdir))) for r in ours_res.rows]
     osp = [abs(r["speed"] / tspeed - 1) * 100 for r in ours_res.rows]
-    print("\n## against motionflow 0.1 (its CLI: Farneback + HSV video; its library's flow "
-          "for direction and speed)\n")
+    print(
+        "\n## against motionflow 0.1 (its CLI: Farneback + HSV video; its library's flow "
+        "for direction and speed)\n"
+    )
     print("| tool | pairs/s | median dir err ° | median speed err % |")
     print("|---|---|---|---|")
-    print(f"| motionflow CLI | {pairs / mm:.1f} | {statistics.median(mf_d):.3f} | "
-          f"{statistics.median(mf_s):.3f} |")
-    print(f"| flowdir video --method {args.method} | {pairs / mo:.1f} | "
-          f"{statistics.median(od):.3f} | {statistics.median(osp):.3f} |")
+    print(
+        f"| motionflow CLI | {pairs / mm:.1f} | {statistics.median(mf_d):.3f} | "
+        f"{statistics.median(mf_s):.3f} |"
+    )
+    print(
+        f"| flowdir video --method {args.method} | {pairs / mo:.1f} | "
+        f"{statistics.median(od):.3f} | {statistics.median(osp):.3f} |"
+    )
     print(f"\nflowdir / motionflow frames per second: {mm / mo:.1f}×")
 
 
