@@ -37,6 +37,7 @@ DEFAULTS: dict[str, Any] = dict(
     min_size=16,
     median_size=5,
     presmooth=1.0,
+    finest_level=0,
 )
 
 # Horn & Schunck's neighbour average (weights 1/6 on the sides, 1/12 on the corners).
@@ -102,6 +103,7 @@ def horn_schunck(
     min_size: int = DEFAULTS["min_size"],
     median_size: int = DEFAULTS["median_size"],
     presmooth: float = DEFAULTS["presmooth"],
+    finest_level: int = DEFAULTS["finest_level"],
     flow: NDArray | None = None,
 ) -> NDArray[np.float32]:
     """Horn–Schunck flow from ``frame0`` to ``frame1``, coarse to fine with warping.
@@ -124,6 +126,8 @@ def horn_schunck(
         Median filter applied to the flow after each warp: 1 (off), 3 or 5 px.
     presmooth : float
         σ (px) of a Gaussian applied to both frames first; 0 disables it.
+    finest_level : int
+        Finest pyramid level solved (0: full resolution); the flow is upsampled from it.
     flow : ndarray, shape (H, W, 2), optional
         Initial flow, e.g. from a faster method.
 
@@ -143,10 +147,10 @@ def horn_schunck(
     >>> import numpy as np
     >>> from flowdir import evaluate
     >>> a = evaluate.texture((64, 64), seed=4)
-    >>> b = evaluate.fourier_shift(a, 1.25, -0.5)
+    >>> b = evaluate.fourier_shift(a, 1.3, -0.5)
     >>> f = horn_schunck(a, b)
-    >>> np.round(np.median(f[16:-16, 16:-16], axis=(0, 1)), 1).tolist()
-    [1.2, -0.5]
+    >>> [round(float(v), 1) for v in np.median(f[16:-16, 16:-16], axis=(0, 1))]
+    [1.3, -0.5]
     """
     if alpha <= 0:
         raise FlowdirError(f"horn-schunck: alpha must be > 0; got {alpha}")
@@ -167,4 +171,6 @@ def horn_schunck(
     solver = functools.partial(
         _hs_solver, alpha=alpha, iterations=iterations, warps=warps, median_size=median_size
     )
-    return coarse_to_fine(a, b, solver, downscale=downscale, min_size=min_size, flow=flow)
+    return coarse_to_fine(
+        a, b, solver, downscale=downscale, min_size=min_size, finest_level=finest_level, flow=flow
+    )

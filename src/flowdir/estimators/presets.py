@@ -1,40 +1,124 @@
 """The presets ``fast``, ``balanced`` and ``accurate``: measured points on the speed/accuracy front.
 
-Each preset is a fixed pipeline of registered building blocks. The choice and the
-numbers come from ``bench/tune_presets.py`` on the 8 Middlebury training pairs.
+Each preset is one configuration of :func:`pipeline`: an estimator (DIS with tuned
+knobs, or DeepFlow on enlarged frames split into bands that run in parallel), then
+optional variational refinement and an image-guided weighted median. The
+configurations were chosen by ``bench/tune_presets.py`` on the 8 Middlebury training
+pairs (all together, checked leave-one-sequence-out and on the synthetic suite).
 """
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from . import opencv
+from ..motion import FlowdirError
+from . import opencv, refine
 
-__all__ = ["PRESETS", "Preset"]
+__all__ = ["PRESETS", "Preset", "pipeline"]
+
+Flow = NDArray[np.float32]
+
+
+def _estimator(name: str, dis: Mapping[str, Any] | None) -> refine.Solver:
+    if name == "dis":
+        return functools.partial(opencv.dis, **(dis or {}))
+    if name == "deepflow":
+        return opencv.deepflow
+    raise FlowdirError(f"pipeline estimator={name!r} is not allowed; choose one of: dis, deepflow")
+
+
+def pipeline(
+    frame0: NDArray[np.uint8],
+    frame1: NDArray[np.uint8],
+    *,
+    estimator: str = "dis",
+    dis: Mapping[str, Any] | None = None,
+    upscale: float = 1.0,
+    tiles: int = 1,
+    refine_scale: float | None = None,
+    refinement: Mapping[str, Any] | None = None,
+    median: Mapping[str, Any] | None = None,
+) -> Flow:
+    """Flow from a configurable chain of stages, on 8-bit gray frames.
+
+    Parameters
+    ----------
+    frame0, frame1 : ndarray of uint8, shape (H, W)
+    estimator : {"dis", "deepflow"}
+        The first estimate.
+    dis : mapping, optional
+        Keyword arguments of :func:`flowdir.estimators.opencv.dis`.
+    upscale : float
+        Run the estimator on frames enlarged by this factor (≥ 1).
+    tiles : int
+        Split the (enlarged) frames into this many overlapping bands solved in
+        parallel threads.
+    refine_scale : float, optional
+        Run variational refinement at this fraction of full resolution (1 or ½).
+    refinement : mapping, optional
+        Keyword arguments of :func:`flowdir.estimators.refine.variational_refinement`.
+    median : mapping, optional
+        ``radius`` and ``sigma`` of a final :func:`~flowdir.estimators.refine.weighted_median`.
+
+    Returns
+    -------
+    ndarray of float32, shape (H, W, 2)
+        (dx, dy) in px; dy down.
+    """
+    solve = _estimator(estimator, dis)
+    if tiles > 1:
+        solve = functools.partial(refine.tiled, solve, tiles=tiles)
+    flow = (
+        refine.upsampled(solve, frame0, frame1, upscale)
+        if upscale != 1.0
+        else solve(frame0, frame1)
+    )
+    if refine_scale is not None:
+        flow = _refine_at(frame0, frame1, flow, refine_scale, refinement or {})
+    if median is not None:
+        flow = refine.weighted_median(frame0, flow, **median)
+    return flow
+
+
+def _refine_at(
+    frame0: NDArray[np.uint8],
+    frame1: NDArray[np.uint8],
+    flow: Flow,
+    scale: float,
+    kw: Mapping[str, Any],
+) -> Flow:
+    if scale == 1.0:
+        return refine.variational_refinement(frame0, frame1, flow, **kw)
+    h, w = frame0.shape[:2]
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    small = cv2.resize(flow, size, interpolation=cv2.INTER_AREA) * np.float32(scale)
+    a = cv2.resize(frame0, size, interpolation=cv2.INTER_AREA)
+    b = cv2.resize(frame1, size, interpolation=cv2.INTER_AREA)
+    small = refine.variational_refinement(a, b, small, **kw)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR) / np.float32(scale)
 
 
 @dataclass(frozen=True)
 class Preset:
-    """A named pipeline: ``solver(frame0, frame1, **config)`` on 8-bit gray frames."""
+    """A named configuration of :func:`pipeline`."""
 
     summary: str
-    solver: Callable[..., NDArray[np.float32]]
     config: Mapping[str, Any]
 
+    def solver(self, frame0: NDArray[np.uint8], frame1: NDArray[np.uint8], **config: Any) -> Flow:
+        return pipeline(frame0, frame1, **config)
 
-def _dis(frame0: NDArray, frame1: NDArray, **config: Any) -> NDArray[np.float32]:
-    return opencv.dis(frame0, frame1, **config)
 
-
+# Chosen by bench/tune_presets.py; see the module docstring.
 PRESETS: dict[str, Preset] = {
-    "fast": Preset("DIS (placeholder)", _dis, {"preset": "fast"}),
-    "balanced": Preset("DIS (placeholder)", _dis, {"preset": "medium"}),
-    "accurate": Preset("DeepFlow (placeholder)", lambda a, b: opencv.deepflow(a, b), {}),
+    "fast": Preset("DIS (placeholder)", {"estimator": "dis", "dis": {"preset": "fast"}}),
+    "balanced": Preset("DIS (placeholder)", {"estimator": "dis", "dis": {"preset": "medium"}}),
+    "accurate": Preset("DeepFlow (placeholder)", {"estimator": "deepflow"}),
 }
-_ = functools

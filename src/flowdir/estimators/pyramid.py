@@ -94,6 +94,7 @@ def coarse_to_fine(
     downscale: float = 0.5,
     min_size: int = 16,
     max_levels: int | None = None,
+    finest_level: int = 0,
     flow: Flow | None = None,
 ) -> Flow:
     """Run ``solver`` over Gaussian pyramids of the frames, coarsest level first.
@@ -110,6 +111,9 @@ def coarse_to_fine(
         Smallest side (px) of the coarsest level.
     max_levels : int, optional
         At most this many levels (1: the full image only).
+    finest_level : int
+        Stop after this level (0: full resolution; 1: one level coarser, ...) and
+        upsample the flow from there: a large saving for a small loss of detail.
     flow : ndarray, shape (H, W, 2), optional
         Initial flow at full resolution (e.g. from a faster method); it starts the
         coarsest level, scaled down.
@@ -127,6 +131,7 @@ def coarse_to_fine(
         if flow is None
         else resize_flow(np.asarray(flow, np.float32), coarse)
     )
-    for a, b in zip(reversed(p0), reversed(p1), strict=True):
+    last = min(max(finest_level, 0), len(p0) - 1)
+    for a, b in zip(reversed(p0[last:]), reversed(p1[last:]), strict=True):
         current = solver(a, b, resize_flow(current, a.shape[:2]))
-    return current
+    return resize_flow(current, p0[0].shape[:2])

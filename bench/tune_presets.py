@@ -1,0 +1,281 @@
+"""Search the configurations of the presets on the Middlebury training pairs.
+
+Each trial is a configuration of ``flowdir.estimators.presets.pipeline``. It is scored
+by the mean over the 8 sequences of the mean EPE (gray frames 10 → 11), and timed
+against the preset's raw OpenCV baseline in the same process with interleaved calls
+(ABBA order), because the machine is shared and noisy: the time budget is a ratio
+to the baseline, taken from the data README's figures.
+
+    fast      ≤ 0.60 px,  ≤ 10 ms   = 1.32 × raw DIS fast   (7.6 ms)
+    balanced  ≤ 0.40 px,  ≤ 60 ms   = 1.94 × raw DIS medium (31 ms)
+    accurate  ≤ 0.25 px,  ≤ 2000 ms = 2.31 × raw DeepFlow   (865 ms)
+
+Usage::
+
+    python bench/tune_presets.py search fast --trials 300 --out bench/results/fast.jsonl
+    python bench/tune_presets.py search accurate --timing-pairs 2 --out bench/results/accurate.jsonl
+    python bench/tune_presets.py search horn-schunck --out bench/results/horn_schunck.jsonl
+    python bench/tune_presets.py report bench/results/fast.jsonl --preset fast
+
+``report`` prints the speed/accuracy front, the best configuration within the
+budget, and a leave-one-sequence-out check: for each sequence, the configuration
+that is best on the other seven, and its error on the held-out one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flowdir import evaluate
+from flowdir.estimators import presets
+from flowdir.estimators.opencv import deepflow, dis
+
+TARGETS = {
+    # preset: (EPE px, baseline, budget as a multiple of the baseline's time)
+    "fast": (0.60, "dis-fast", 10 / 7.6),
+    "balanced": (0.40, "dis-medium", 60 / 31),
+    "accurate": (0.25, "deepflow", 2000 / 865),
+}
+BASELINES = {
+    "dis-fast": lambda a, b: dis(a, b, preset="fast"),
+    "dis-medium": lambda a, b: dis(a, b, preset="medium"),
+    "deepflow": deepflow,
+}
+
+DIS_SPACE = {
+    "finest_scale": [1, 2],
+    "patch_size": [6, 8, 10, 12],
+    "patch_stride": [3, 4, 5, 6, 7, 8],
+    "descent_iterations": [1, 2, 3, 4, 6, 8, 12, 16],
+    "refine_iterations": [0, 1, 2, 3, 5],
+    "refine_alpha": [5.0, 10.0, 20.0, 30.0, 40.0],
+    "refine_gamma": [0.0, 5.0, 10.0, 20.0],
+    "refine_delta": [1.0, 2.0, 5.0, 10.0],
+    "mean_normalization": [True, False],
+    "spatial_propagation": [True, False],
+    "coarsest_scale": [-1, 4, 5, 6],
+}
+REFINE_SPACE = {
+    "refine_scale": [None, None, 0.5, 1.0],
+    "iterations": [1, 2, 3, 5],
+    "sor_iterations": [3, 5, 8],
+    "alpha": [10.0, 20.0, 40.0],
+    "gamma": [0.0, 5.0, 10.0, 20.0],
+    "delta": [1.0, 2.0, 5.0],
+}
+
+
+def _sample(rng: random.Random, preset: str) -> dict[str, Any]:
+    if preset == "accurate":
+        cfg: dict[str, Any] = {
+            "estimator": "deepflow",
+            "upscale": rng.choice([1.0, 1.25, 1.5, 1.75, 2.0]),
+            "tiles": 2,
+        }
+        if rng.random() < 0.8:
+            cfg["median"] = {
+                "radius": rng.choice([3, 5, 7, 9]),
+                "sigma": rng.choice([5.0, 10.0, 20.0]),
+            }
+        return cfg
+    space = dict(DIS_SPACE)
+    if preset == "fast":  # finest scale 0 is far too slow; spend the trials near DIS fast
+        space["finest_scale"] = [1, 2, 2]
+        space["descent_iterations"] = [1, 2, 3, 4, 6, 8, 12, 16]
+    if preset == "balanced":
+        space["finest_scale"] = [0, 1, 1]
+    knobs = {k: rng.choice(v) for k, v in space.items()}
+    while knobs["patch_stride"] >= knobs["patch_size"]:
+        knobs["patch_stride"] = rng.choice(space["patch_stride"])
+    cfg = {"estimator": "dis", "dis": {"preset": "medium", **knobs}}
+    scale = rng.choice(REFINE_SPACE["refine_scale"] if preset == "balanced" else [None, None, 0.5])
+    if scale is not None:
+        cfg["refine_scale"] = scale
+        cfg["refinement"] = {
+            k: rng.choice(v) for k, v in REFINE_SPACE.items() if k != "refine_scale"
+        }
+    return cfg
+
+
+def time_ratio(
+    fn: Any, base: Any, pairs: list[evaluate.Pair], reps: int
+) -> tuple[float, float, float]:
+    """Median over pairs of median(t_fn) / median(t_base); calls alternate ABBA."""
+    ratios, tf, tb = [], [], []
+    for p in pairs:
+        a, b = p.frame0, p.frame1
+        fn(a, b)
+        base(a, b)
+        x: list[float] = []
+        y: list[float] = []
+        for r in range(reps):
+            order = [(fn, x), (base, y)] if r % 2 == 0 else [(base, y), (fn, x)]
+            for f, acc in order:
+                t0 = time.perf_counter()
+                f(a, b)
+                acc.append(time.perf_counter() - t0)
+        ratios.append(statistics.median(x) / statistics.median(y))
+        tf.append(statistics.median(x))
+        tb.append(statistics.median(y))
+    return statistics.median(ratios), 1000 * statistics.median(tf), 1000 * statistics.median(tb)
+
+
+def score(cfg: dict[str, Any], pairs: list[evaluate.Pair]) -> list[float]:
+    return [evaluate.score(presets.pipeline(p.frame0, p.frame1, **cfg), p.truth).epe for p in pairs]
+
+
+def accurate_grid(pairs: list[evaluate.Pair], timing_pairs: list[evaluate.Pair], out: Path) -> None:
+    """Every (upscale, weighted median) combination; DeepFlow runs once per upscale."""
+    from flowdir.estimators import refine
+
+    medians = [None] + [{"radius": r, "sigma": s} for r in (3, 5, 7, 9) for s in (5.0, 10.0, 20.0)]
+    with out.open("a") as f:
+        for up in (1.0, 1.25, 1.5, 1.75, 2.0):
+            base_cfg = {"estimator": "deepflow", "upscale": up, "tiles": 2}
+            flows = [presets.pipeline(p.frame0, p.frame1, **base_cfg) for p in pairs]
+            for med in medians:
+                cfg = dict(base_cfg) if med is None else {**base_cfg, "median": med}
+                per = [
+                    evaluate.score(
+                        fl if med is None else refine.weighted_median(p.frame0, fl, **med), p.truth
+                    ).epe
+                    for fl, p in zip(flows, pairs, strict=True)
+                ]
+                ratio, ms, base_ms = time_ratio(
+                    lambda a, b, c=cfg: presets.pipeline(a, b, **c), deepflow, timing_pairs, 1
+                )
+                row = {"config": cfg, "epe": float(np.mean(per)), "per_sequence": dict(zip(
+                    [p.name for p in pairs], per, strict=True)), "ratio": ratio, "ms": ms,
+                    "baseline_ms": base_ms, "baseline": "deepflow"}  # fmt: skip
+                f.write(json.dumps(row) + "\n")
+                f.flush()
+                print(f"{row['epe']:.3f} px  ×{ratio:.2f} deepflow  {json.dumps(cfg)}", flush=True)
+
+
+def horn_schunck_grid(pairs: list[evaluate.Pair], out: Path) -> None:
+    """A small grid over Horn–Schunck's defaults (EPE and ms per pair; no time budget)."""
+    import itertools
+
+    from flowdir.estimators.horn_schunck import horn_schunck
+
+    grid = {
+        "alpha": [0.005, 0.01, 0.02],
+        "presmooth": [0.5, 1.0],
+        "iterations": [30, 60],
+        "downscale": [0.5, 0.7],
+    }
+    with out.open("a") as f:
+        for values in itertools.product(*grid.values()):
+            cfg = dict(zip(grid, values, strict=True))
+            per, ts = [], []
+            for p in pairs:
+                t0 = time.perf_counter()
+                fl = horn_schunck(p.frame0, p.frame1, **cfg)
+                ts.append(time.perf_counter() - t0)
+                per.append(evaluate.score(fl, p.truth).epe)
+            names = [p.name for p in pairs]
+            row = {"config": cfg, "epe": float(np.mean(per)), "ms": 1000 * statistics.median(ts),
+                   "per_sequence": dict(zip(names, per, strict=True))}  # fmt: skip
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            print(f"{row['epe']:.3f} px  {row['ms']:.0f} ms  {json.dumps(cfg)}", flush=True)
+
+
+def search(args: argparse.Namespace) -> None:
+    root = evaluate.find_middlebury(args.data)
+    if root is None:
+        sys.exit("Middlebury data not found: pass --data DIR")
+    pairs = evaluate.load_middlebury(root)
+    timing_pairs = pairs[:: max(1, len(pairs) // args.timing_pairs)][: args.timing_pairs]
+    _epe, baseline, _budget = TARGETS.get(args.preset, (0, "dis-fast", 0))
+    base = BASELINES[baseline]
+    rng = random.Random(args.seed)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if args.preset == "accurate":
+        accurate_grid(pairs, timing_pairs, out)
+        return
+    if args.preset == "horn-schunck":
+        horn_schunck_grid(pairs, out)
+        return
+    seen = set()
+    with out.open("a") as f:
+        for _ in range(args.trials):
+            cfg = _sample(rng, args.preset)
+            key = json.dumps(cfg, sort_keys=True)
+            if key in seen:
+                continue
+            seen.add(key)
+            per = score(cfg, pairs)
+            ratio, ms, base_ms = time_ratio(
+                lambda a, b, c=cfg: presets.pipeline(a, b, **c), base, timing_pairs, args.reps
+            )
+            row = {"config": cfg, "epe": float(np.mean(per)), "per_sequence": dict(zip(
+                [p.name for p in pairs], per, strict=True)), "ratio": ratio, "ms": ms,
+                "baseline_ms": base_ms, "baseline": baseline}  # fmt: skip
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            print(f"{row['epe']:.3f} px  ×{ratio:.2f} {baseline}  {key}", flush=True)
+
+
+def report(args: argparse.Namespace) -> None:
+    rows = [json.loads(line) for line in Path(args.results).read_text().splitlines() if line]
+    target, baseline, budget = TARGETS[args.preset]
+    rows.sort(key=lambda r: r["ratio"])
+    print(f"{len(rows)} trials; target ≤ {target} px within ×{budget:.2f} {baseline}\n")
+    print("speed/accuracy front:")
+    best = float("inf")
+    for r in rows:
+        if r["epe"] < best:
+            best = r["epe"]
+            print(f"  {r['epe']:.3f} px  ×{r['ratio']:.2f}  {json.dumps(r['config'])}")
+    ok = [r for r in rows if r["ratio"] <= budget]
+    if not ok:
+        print("\nno trial within the time budget")
+        return
+    chosen = min(ok, key=lambda r: r["epe"])
+    print(f"\nbest within budget: {chosen['epe']:.3f} px ×{chosen['ratio']:.2f}")
+    print(f"  {json.dumps(chosen['config'])}")
+    print("\nleave one sequence out (choose on 7, test on the 8th):")
+    names = list(chosen["per_sequence"])
+    held = []
+    for n in names:
+        pick = min(ok, key=lambda r: np.mean([v for k, v in r["per_sequence"].items() if k != n]))
+        held.append(pick["per_sequence"][n])
+        same = "same" if pick["config"] == chosen["config"] else "other"
+        print(f"  {n:12s} held-out EPE {pick['per_sequence'][n]:.3f} "
+              f"(chosen-on-all {chosen['per_sequence'][n]:.3f}, {same} configuration)")  # fmt: skip
+    print(f"  mean held-out EPE {np.mean(held):.3f} vs {chosen['epe']:.3f} chosen on all")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("search", help="random search; appends JSON lines")
+    s.add_argument("preset", choices=[*TARGETS, "horn-schunck"])
+    s.add_argument("--trials", type=int, default=200)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True)
+    s.add_argument("--data", default=None, help="Middlebury folder (default: found automatically)")
+    s.add_argument("--timing-pairs", type=int, default=4)
+    s.add_argument("--reps", type=int, default=3)
+    r = sub.add_parser("report", help="front, best within budget, leave-one-out")
+    r.add_argument("results")
+    r.add_argument("--preset", choices=list(TARGETS), required=True)
+    args = ap.parse_args()
+    search(args) if args.cmd == "search" else report(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,129 @@
+"""Pipeline stages around an estimator: upsampling, parallel tiles, refinement, filtering.
+
+The presets are built from these. Flows are (H, W, 2) float32 (dx, dy) in pixels,
+dx right and dy **down**; frames are 8-bit gray.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..motion import FlowdirError
+from .opencv import Flow, cached, call_opencv
+
+__all__ = ["tiled", "upsampled", "variational_refinement", "weighted_median"]
+
+Solver = Callable[[NDArray[np.uint8], NDArray[np.uint8]], Flow]
+
+
+@functools.cache
+def _pool() -> ThreadPoolExecutor:
+    # OpenCV releases the GIL, so single-threaded solvers (DeepFlow, the weighted
+    # median) run side by side on the cores OpenCV's own parallel loops leave idle.
+    return ThreadPoolExecutor(max(2, os.cpu_count() or 2), thread_name_prefix="flowdir-tile")
+
+
+def upsampled(solver: Solver, frame0: NDArray, frame1: NDArray, scale: float) -> Flow:
+    """``solver`` run on the frames enlarged by ``scale``, its flow brought back.
+
+    A finer grid lets a variational solver resolve thin structures and sub-pixel
+    motion better; the flow is area-averaged down and its vectors divided by ``scale``.
+    """
+    if scale == 1.0:
+        return solver(frame0, frame1)
+    if not 1.0 <= scale <= 4.0:
+        raise FlowdirError(f"upscale must be in [1, 4]; got {scale}")
+    h, w = frame0.shape[:2]
+    size = (round(w * scale), round(h * scale))
+    big = solver(
+        cv2.resize(frame0, size, interpolation=cv2.INTER_LINEAR),
+        cv2.resize(frame1, size, interpolation=cv2.INTER_LINEAR),
+    )
+    flow = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA)
+    flow[..., 0] *= w / size[0]
+    flow[..., 1] *= h / size[1]
+    return flow
+
+
+def tiled(solver: Solver, frame0: NDArray, frame1: NDArray, tiles: int, overlap: int = 64) -> Flow:
+    """``solver`` run on ``tiles`` horizontal bands at once (threads), stitched.
+
+    Bands overlap by ``overlap`` px on each side of a seam and each keeps its own
+    half of the overlap, so a seam is ``overlap`` px away from any band's border.
+    Worth it only for solvers that use one core (DeepFlow does).
+    """
+    h = frame0.shape[0]
+    if tiles <= 1 or h < 2 * tiles * overlap:
+        return solver(frame0, frame1)
+    cuts = [round(i * h / tiles) for i in range(tiles + 1)]
+    bands = [(max(0, cuts[i] - overlap), min(h, cuts[i + 1] + overlap)) for i in range(tiles)]
+    futures = [_pool().submit(solver, frame0[a:b], frame1[a:b]) for a, b in bands]
+    out = np.empty((*frame0.shape[:2], 2), np.float32)
+    for i, ((a, _b), fut) in enumerate(zip(bands, futures, strict=True)):
+        out[cuts[i] : cuts[i + 1]] = fut.result()[cuts[i] - a : cuts[i + 1] - a]
+    return out
+
+
+def weighted_median(
+    frame: NDArray[np.uint8], flow: Flow, *, radius: int = 7, sigma: float = 10.0
+) -> Flow:
+    """Each flow component replaced by its image-guided weighted median (Zhang et al. 2014).
+
+    Weights fall off with the gray-level difference to the centre pixel (σ in gray
+    levels) over a (2·radius + 1)² window, so outliers go while motion edges that
+    follow image edges stay: the non-local term of Sun, Roth & Black (2010).
+    """
+    if radius < 1:
+        raise FlowdirError(f"weighted median radius must be ≥ 1 px; got {radius}")
+
+    def one(c: int) -> NDArray[np.float32]:
+        return cv2.ximgproc.weightedMedianFilter(
+            frame, np.ascontiguousarray(flow[..., c]), radius, sigma=sigma
+        )
+
+    futures = [
+        _pool().submit(call_opencv, "weighted median", functools.partial(one, c)) for c in (0, 1)
+    ]
+    return np.dstack([f.result() for f in futures])
+
+
+def variational_refinement(
+    frame0: NDArray[np.uint8],
+    frame1: NDArray[np.uint8],
+    flow: Flow,
+    *,
+    iterations: int = 5,
+    sor_iterations: int = 5,
+    alpha: float = 20.0,
+    gamma: float = 10.0,
+    delta: float = 5.0,
+) -> Flow:
+    """OpenCV's variational refinement (the energy DIS and DeepFlow use) started from ``flow``.
+
+    ``alpha`` weighs smoothness, ``gamma`` gradient constancy, ``delta`` colour
+    constancy; ``iterations`` fixed-point (re-linearisation) steps of
+    ``sor_iterations`` SOR sweeps each.
+    """
+    key = ("vr", iterations, sor_iterations, alpha, gamma, delta)
+
+    def make() -> cv2.VariationalRefinement:
+        vr = cv2.VariationalRefinement_create()
+        vr.setFixedPointIterations(iterations)
+        vr.setSorIterations(sor_iterations)
+        vr.setAlpha(alpha)
+        vr.setGamma(gamma)
+        vr.setDelta(delta)
+        return vr
+
+    vr = cached(key, make)
+    return np.asarray(
+        call_opencv("refinement", lambda: vr.calc(frame0, frame1, np.ascontiguousarray(flow))),
+        np.float32,
+    )
