@@ -12,7 +12,11 @@ to the baseline, taken from the data README's figures.
 
 Usage::
 
-    python bench/tune_presets.py search fast --trials 300 --out bench/results/fast.jsonl
+    python bench/tune_presets.py search fast --trials 250 --seed 1 --out bench/results/fast.jsonl
+    python bench/tune_presets.py search fast --space local --trials 200 --seed 4 \\
+        --timing-pairs 8 --out bench/results/fast_local.jsonl
+    python bench/tune_presets.py search balanced --trials 250 --seed 2 \\
+        --out bench/results/balanced.jsonl
     python bench/tune_presets.py search accurate --timing-pairs 2 --out bench/results/accurate.jsonl
     python bench/tune_presets.py search horn-schunck --out bench/results/horn_schunck.jsonl
     python bench/tune_presets.py report bench/results/fast.jsonl --preset fast
@@ -74,7 +78,24 @@ REFINE_SPACE = {
 }
 
 
-def _sample(rng: random.Random, preset: str) -> dict[str, Any]:
+# The region of the fast search's front near the budget (finest scale 1, sparse patches,
+# few descent iterations), searched more densely in a second pass (``--space local``).
+LOCAL_FAST_SPACE = {
+    "finest_scale": [1],
+    "patch_size": [6, 8, 10],
+    "patch_stride": [4, 5, 6, 7],
+    "descent_iterations": [1, 2, 3, 4],
+    "refine_iterations": [0, 1, 2, 3, 5],
+    "refine_alpha": [10.0, 20.0, 30.0, 40.0],
+    "refine_gamma": [0.0, 5.0, 10.0, 20.0],
+    "refine_delta": [1.0, 2.0, 5.0, 10.0],
+    "mean_normalization": [False, True],
+    "spatial_propagation": [True],
+    "coarsest_scale": [-1, 4, 5, 6],
+}
+
+
+def _sample(rng: random.Random, preset: str, local: bool = False) -> dict[str, Any]:
     if preset == "accurate":
         cfg: dict[str, Any] = {
             "estimator": "deepflow",
@@ -87,8 +108,10 @@ def _sample(rng: random.Random, preset: str) -> dict[str, Any]:
                 "sigma": rng.choice([5.0, 10.0, 20.0]),
             }
         return cfg
-    space = dict(DIS_SPACE)
-    if preset == "fast":  # finest scale 0 is far too slow; spend the trials near DIS fast
+    space = dict(LOCAL_FAST_SPACE if local else DIS_SPACE)
+    if (
+        preset == "fast" and not local
+    ):  # finest scale 0 is far too slow; spend the trials near DIS fast
         space["finest_scale"] = [1, 2, 2]
         space["descent_iterations"] = [1, 2, 3, 4, 6, 8, 12, 16]
     if preset == "balanced":
@@ -168,14 +191,18 @@ def horn_schunck_grid(pairs: list[evaluate.Pair], out: Path) -> None:
     from flowdir.estimators.horn_schunck import horn_schunck
 
     grid = {
-        "alpha": [0.005, 0.01, 0.02],
+        "alpha": [0.005, 0.01, 0.02, 0.03, 0.04],
         "presmooth": [0.5, 1.0],
         "iterations": [30, 60],
         "downscale": [0.5, 0.7],
     }
+    lines = out.read_text().splitlines() if out.exists() else []
+    done = [json.loads(line)["config"] for line in lines]
     with out.open("a") as f:
         for values in itertools.product(*grid.values()):
             cfg = dict(zip(grid, values, strict=True))
+            if cfg in done:  # resume an interrupted or extended grid
+                continue
             per, ts = [], []
             for p in pairs:
                 t0 = time.perf_counter()
@@ -210,7 +237,7 @@ def search(args: argparse.Namespace) -> None:
     seen = set()
     with out.open("a") as f:
         for _ in range(args.trials):
-            cfg = _sample(rng, args.preset)
+            cfg = _sample(rng, args.preset, args.space == "local")
             key = json.dumps(cfg, sort_keys=True)
             if key in seen:
                 continue
@@ -270,6 +297,8 @@ def main() -> None:
     s.add_argument("--data", default=None, help="Middlebury folder (default: found automatically)")
     s.add_argument("--timing-pairs", type=int, default=4)
     s.add_argument("--reps", type=int, default=3)
+    s.add_argument("--space", choices=["wide", "local"], default="wide",
+                   help="local: a dense second pass near the fast budget")  # fmt: skip
     r = sub.add_parser("report", help="front, best within budget, leave-one-out")
     r.add_argument("results")
     r.add_argument("--preset", choices=list(TARGETS), required=True)

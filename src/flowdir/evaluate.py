@@ -603,8 +603,8 @@ def benchmark(
     progress : callable, optional
         Called with each Result as it is ready.
 
-    Methods run in turn on one pair before the next pair, so a change in machine load
-    hits all of them alike.
+    The timed runs go round-robin over the methods on one pair (in reverse every other
+    round), so that changes in machine load hit every method alike.
     """
     from .estimators import estimate
 
@@ -615,24 +615,21 @@ def benchmark(
     if repeat < 1:
         raise FlowdirError(f"repeat must be ≥ 1; got {repeat}")
     results = []
+    names = list(fns)
     for pair in pairs:
-        for name, fn in fns.items():
-            flow = fn(pair.frame0, pair.frame1)
-            times = []
-            for _ in range(repeat):
+        scores = {n: score(fns[n](pair.frame0, pair.frame1), pair.truth) for n in names}
+        times: dict[str, list[float]] = {n: [] for n in names}
+        for k in range(repeat):
+            # Round-robin, reversed every other round, so that a change in machine load
+            # falls on every method alike.
+            for n in names if k % 2 == 0 else names[::-1]:
                 t0 = time.perf_counter()
-                fn(pair.frame0, pair.frame1)
-                times.append(time.perf_counter() - t0)
-            s = score(flow, pair.truth)
-            r = Result(
-                pair.dataset,
-                pair.name,
-                name,
-                s.epe,
-                s.ae,
-                s.direction,
-                1000 * statistics.median(times),
-            )
+                fns[n](pair.frame0, pair.frame1)
+                times[n].append(time.perf_counter() - t0)
+        for n in names:
+            s = scores[n]
+            r = Result(pair.dataset, pair.name, n, s.epe, s.ae, s.direction,
+                       1000 * statistics.median(times[n]))  # fmt: skip
             results.append(r)
             if progress is not None:
                 progress(r)
