@@ -17,9 +17,15 @@ Usage::
         --timing-pairs 8 --out bench/results/fast_local.jsonl
     python bench/tune_presets.py search balanced --trials 250 --seed 2 \\
         --out bench/results/balanced.jsonl
+    python bench/tune_presets.py search balanced --space local --trials 150 --seed 5 \\
+        --out bench/results/balanced_local.jsonl
     python bench/tune_presets.py search accurate --timing-pairs 2 --out bench/results/accurate.jsonl
     python bench/tune_presets.py search horn-schunck --out bench/results/horn_schunck.jsonl
     python bench/tune_presets.py report bench/results/fast.jsonl --preset fast
+    python bench/tune_presets.py check            # presets vs raw baselines, lighting change
+
+``check`` also runs each method with frame1 under an illumination ramp, which
+Middlebury lacks: that is what sent ``mean_normalization`` back to True.
 
 ``report`` prints the speed/accuracy front, the best configuration within the
 budget, and a leave-one-sequence-out check: for each sequence, the configuration
@@ -95,6 +101,22 @@ LOCAL_FAST_SPACE = {
 }
 
 
+# The same for balanced: full-resolution DIS with sparse patches and little refinement.
+LOCAL_BALANCED_SPACE = {
+    "finest_scale": [0],
+    "patch_size": [6, 8, 10],
+    "patch_stride": [4, 5, 6, 7],
+    "descent_iterations": [2, 3, 4, 6],
+    "refine_iterations": [0, 1, 2, 3],
+    "refine_alpha": [5.0, 10.0, 20.0, 40.0],
+    "refine_gamma": [0.0, 5.0, 10.0, 20.0],
+    "refine_delta": [1.0, 2.0, 5.0, 10.0],
+    "mean_normalization": [False, True],
+    "spatial_propagation": [True],
+    "coarsest_scale": [-1, 4, 5, 6],
+}
+
+
 def _sample(rng: random.Random, preset: str, local: bool = False) -> dict[str, Any]:
     if preset == "accurate":
         cfg: dict[str, Any] = {
@@ -108,13 +130,14 @@ def _sample(rng: random.Random, preset: str, local: bool = False) -> dict[str, A
                 "sigma": rng.choice([5.0, 10.0, 20.0]),
             }
         return cfg
-    space = dict(LOCAL_FAST_SPACE if local else DIS_SPACE)
+    local_space = LOCAL_BALANCED_SPACE if preset == "balanced" else LOCAL_FAST_SPACE
+    space = dict(local_space if local else DIS_SPACE)
     if (
         preset == "fast" and not local
     ):  # finest scale 0 is far too slow; spend the trials near DIS fast
         space["finest_scale"] = [1, 2, 2]
         space["descent_iterations"] = [1, 2, 3, 4, 6, 8, 12, 16]
-    if preset == "balanced":
+    if preset == "balanced" and not local:
         space["finest_scale"] = [0, 1, 1]
     knobs = {k: rng.choice(v) for k, v in space.items()}
     while knobs["patch_stride"] >= knobs["patch_size"]:
@@ -157,15 +180,32 @@ def score(cfg: dict[str, Any], pairs: list[evaluate.Pair]) -> list[float]:
 
 
 def accurate_grid(pairs: list[evaluate.Pair], timing_pairs: list[evaluate.Pair], out: Path) -> None:
-    """Every (upscale, weighted median) combination; DeepFlow runs once per upscale."""
+    """Every (upscale, weighted median) combination; DeepFlow runs once per upscale.
+
+    Resumable: combinations already in ``out`` are skipped. The thresholded medians
+    (an outlier filter) were added after the first pass showed the plain median
+    hurting the synthetic rotation and affine pairs.
+    """
     from flowdir.estimators import refine
 
-    medians = [None] + [{"radius": r, "sigma": s} for r in (3, 5, 7, 9) for s in (5.0, 10.0, 20.0)]
+    medians: list[dict[str, Any] | None] = [None]
+    medians += [{"radius": r, "sigma": s} for r in (3, 5, 7, 9) for s in (5.0, 10.0, 20.0)]
+    medians += [{"radius": r, "sigma": 10.0, "threshold": t}
+                for r in (5, 7, 9) for t in (0.1, 0.2, 0.3, 0.5)]  # fmt: skip
+    lines = out.read_text().splitlines() if out.exists() else []
+    done = [json.loads(line)["config"] for line in lines]
     with out.open("a") as f:
         for up in (1.0, 1.25, 1.5, 1.75, 2.0):
             base_cfg = {"estimator": "deepflow", "upscale": up, "tiles": 2}
+            todo = [
+                m
+                for m in medians
+                if (base_cfg if m is None else {**base_cfg, "median": m}) not in done
+            ]
+            if not todo:
+                continue
             flows = [presets.pipeline(p.frame0, p.frame1, **base_cfg) for p in pairs]
-            for med in medians:
+            for med in todo:
                 cfg = dict(base_cfg) if med is None else {**base_cfg, "median": med}
                 per = [
                     evaluate.score(
@@ -284,6 +324,33 @@ def report(args: argparse.Namespace) -> None:
     print(f"  mean held-out EPE {np.mean(held):.3f} vs {chosen['epe']:.3f} chosen on all")
 
 
+def _lit(pair: evaluate.Pair) -> evaluate.Pair:
+    """frame1 under a horizontal illumination ramp (×0.85 … ×1.2): real scenes do this."""
+    f1 = np.asarray(pair.frame1, np.float64)
+    ramp = np.linspace(0.85, 1.2, f1.shape[1])[None, :]
+    return evaluate.Pair(pair.name, pair.frame0, f1 * ramp, pair.truth, pair.dataset)
+
+
+def check(args: argparse.Namespace) -> None:
+    """A configuration (or preset) against the raw baselines on data it was not tuned on."""
+    from flowdir.estimators import estimate
+
+    root = evaluate.find_middlebury(args.data)
+    mb = evaluate.load_middlebury(root) if root is not None else []
+    sets = {"middlebury": mb, "middlebury, lit": [_lit(p) for p in mb],
+            "synthetic": evaluate.synthetic_suite((240, 320)),
+            "synthetic, lit": [_lit(p) for p in evaluate.synthetic_suite((240, 320))]}  # fmt: skip
+    methods = args.methods.split(",")
+    print("mean EPE (px); 'lit': frame1 under an illumination ramp ×0.85…×1.2\n")
+    print(f"{'method':14s}" + "".join(f"{k:>18s}" for k in sets))
+    for m in methods:
+        cells = []
+        for ps in sets.values():
+            e = [evaluate.score(estimate(p.frame0, p.frame1, method=m), p.truth).epe for p in ps]
+            cells.append(f"{np.mean(e):18.3f}" if e else f"{'—':>18s}")
+        print(f"{m:14s}" + "".join(cells), flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -298,12 +365,17 @@ def main() -> None:
     s.add_argument("--timing-pairs", type=int, default=4)
     s.add_argument("--reps", type=int, default=3)
     s.add_argument("--space", choices=["wide", "local"], default="wide",
-                   help="local: a dense second pass near the fast budget")  # fmt: skip
+                   help="local: a dense second pass near the budget")  # fmt: skip
     r = sub.add_parser("report", help="front, best within budget, leave-one-out")
     r.add_argument("results")
     r.add_argument("--preset", choices=list(TARGETS), required=True)
+    c = sub.add_parser(
+        "check", help="methods on Middlebury/synthetic, with and without lighting change"
+    )
+    c.add_argument("--methods", default="fast,balanced,accurate,dis-fast,dis-medium,deepflow")
+    c.add_argument("--data", default=None)
     args = ap.parse_args()
-    search(args) if args.cmd == "search" else report(args)
+    {"search": search, "report": report, "check": check}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -28,15 +28,16 @@ from .pyramid import coarse_to_fine, warp
 
 __all__ = ["DEFAULTS", "horn_schunck"]
 
-#: Default parameters (tuned on the Middlebury training pairs with bench/tune_presets.py).
+#: Default parameters: the best of a grid on the 8 Middlebury training pairs
+#: (``python bench/tune_presets.py search horn-schunck``; mean EPE 0.418 px).
 DEFAULTS: dict[str, Any] = dict(
-    alpha=0.05,
+    alpha=0.02,
     iterations=30,
     warps=3,
-    downscale=0.5,
+    downscale=0.7,
     min_size=16,
     median_size=5,
-    presmooth=1.0,
+    presmooth=0.5,
     finest_level=0,
 )
 

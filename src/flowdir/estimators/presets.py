@@ -116,9 +116,52 @@ class Preset:
         return pipeline(frame0, frame1, **config)
 
 
-# Chosen by bench/tune_presets.py; see the module docstring.
+# Chosen by bench/tune_presets.py (see bench/results/ and the module docstring). Numbers:
+# mean EPE on the 8 Middlebury pairs; time as a multiple of the raw baseline, same run.
 PRESETS: dict[str, Preset] = {
-    "fast": Preset("DIS (placeholder)", {"estimator": "dis", "dis": {"preset": "fast"}}),
-    "balanced": Preset("DIS (placeholder)", {"estimator": "dis", "dis": {"preset": "medium"}}),
-    "accurate": Preset("DeepFlow (placeholder)", {"estimator": "deepflow"}),
+    # 0.619 px at ≈1.3× raw DIS fast: DIS fast's patches, but solved at half resolution
+    # with a single descent step and no variational refinement (which costs more there
+    # than it gains).
+    "fast": Preset(
+        "DIS at half resolution, one descent step, no refinement",
+        {
+            "estimator": "dis",
+            "dis": {
+                "preset": "fast",
+                "finest_scale": 1,
+                "descent_iterations": 2,
+                "refine_iterations": 0,
+            },
+        },
+    ),
+    # 0.442 px at ≈1.3× raw DIS medium: DIS at full resolution with small sparse patches
+    # and short descents, then one variational refinement step at half resolution.
+    "balanced": Preset(
+        "DIS at full resolution, small sparse patches, refined at half resolution",
+        {
+            "estimator": "dis",
+            "dis": {
+                "preset": "medium",
+                "finest_scale": 0,
+                "patch_size": 6,
+                "patch_stride": 4,
+                "descent_iterations": 3,
+                "refine_iterations": 0,
+            },
+            "refine_scale": 0.5,
+            "refinement": {"iterations": 1},
+        },
+    ),
+    # ≈0.246 px at ≈2.1× raw DeepFlow with two free cores (3.7× its CPU time): DeepFlow on
+    # frames enlarged 1.75×, in two bands at once, then an image-guided weighted median
+    # that only replaces vectors it moves by more than 0.3 px (outliers).
+    "accurate": Preset(
+        "DeepFlow on 1.75× enlarged frames (2 parallel bands) + weighted-median outlier filter",
+        {
+            "estimator": "deepflow",
+            "upscale": 1.75,
+            "tiles": 2,
+            "median": {"radius": 7, "sigma": 10.0, "threshold": 0.3},
+        },
+    ),
 }

@@ -72,13 +72,22 @@ def tiled(solver: Solver, frame0: NDArray, frame1: NDArray, tiles: int, overlap:
 
 
 def weighted_median(
-    frame: NDArray[np.uint8], flow: Flow, *, radius: int = 7, sigma: float = 10.0
+    frame: NDArray[np.uint8],
+    flow: Flow,
+    *,
+    radius: int = 7,
+    sigma: float = 10.0,
+    threshold: float | None = None,
 ) -> Flow:
     """Each flow component replaced by its image-guided weighted median (Zhang et al. 2014).
 
     Weights fall off with the gray-level difference to the centre pixel (σ in gray
     levels) over a (2·radius + 1)² window, so outliers go while motion edges that
     follow image edges stay: the non-local term of Sun, Roth & Black (2010).
+
+    With ``threshold`` (px), a pixel takes the median only where it moves the vector
+    by more than that: an outlier filter. OpenCV's median works on quantised values,
+    which otherwise shows as error on smoothly varying flow (rotation, zoom).
     """
     if radius < 1:
         raise FlowdirError(f"weighted median radius must be ≥ 1 px; got {radius}")
