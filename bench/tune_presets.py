@@ -22,6 +22,7 @@ Usage::
     python bench/tune_presets.py search accurate --timing-pairs 2 --out bench/results/accurate.jsonl
     python bench/tune_presets.py search horn-schunck --out bench/results/horn_schunck.jsonl
     python bench/tune_presets.py report bench/results/fast.jsonl --preset fast
+    python bench/tune_presets.py final fast       # the last, hand-simplified candidates
     python bench/tune_presets.py check            # presets vs raw baselines, lighting change
 
 ``check`` also runs each method with frame1 under an illumination ramp, which
@@ -201,6 +202,7 @@ def accurate_grid(pairs: list[evaluate.Pair], timing_pairs: list[evaluate.Pair],
                 m
                 for m in medians
                 if (base_cfg if m is None else {**base_cfg, "median": m}) not in done
+                and (up >= 1.5 or m is None or "threshold" not in m)  # thresholds: ≥ 1.5 only
             ]
             if not todo:
                 continue
@@ -324,6 +326,76 @@ def report(args: argparse.Namespace) -> None:
     print(f"  mean held-out EPE {np.mean(held):.3f} vs {chosen['epe']:.3f} chosen on all")
 
 
+def _dis(**knobs: Any) -> dict[str, Any]:
+    return {"estimator": "dis", "dis": knobs}
+
+
+_HALF = {"refine_scale": 0.5, "refinement": {"iterations": 1}}
+_M0 = {"preset": "medium", "finest_scale": 0, "patch_stride": 4, "descent_iterations": 3}
+_F1 = {"preset": "fast", "finest_scale": 1, "refine_iterations": 0}
+#: The last step: hand-written candidates near each search's front (simplified: only
+#: the knobs that matter, mean normalisation on), timed on all pairs.
+FINAL_CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
+    "fast": {
+        "half-res, stride 4, 1 descent step": _dis(**_F1, descent_iterations=2),
+        "half-res, stride 5, 1 descent step": _dis(**_F1, patch_stride=5, descent_iterations=2),
+        "half-res, patch 6, stride 4": _dis(**_F1, patch_size=6, descent_iterations=2),
+        "half-res, stride 5, + half-res refinement": {
+            **_dis(**_F1, patch_stride=5, descent_iterations=2), **_HALF},
+        "half-res, stride 5, 2 refinement steps in DIS": _dis(
+            **{**_F1, "refine_iterations": 2}, patch_stride=5, descent_iterations=2),
+    },
+    "balanced": {
+        "full-res, refine 2 in DIS": _dis(**_M0, refine_iterations=2),
+        "full-res, patch 6, refine 2 in DIS": _dis(**_M0, patch_size=6, refine_iterations=2),
+        "full-res, refine 1 in DIS": _dis(**_M0, refine_iterations=1),
+        "full-res, patch 6, + half-res refinement": {
+            **_dis(**_M0, patch_size=6, refine_iterations=0), **_HALF},
+        "full-res, patch 8, + half-res refinement": {
+            **_dis(**_M0, refine_iterations=0), **_HALF},
+        "full-res, patch 6, refine 1 in DIS + half-res": {
+            **_dis(**_M0, patch_size=6, refine_iterations=1), **_HALF},
+    },
+    "accurate": {
+        f"DeepFlow ×{up}" + ("" if med is None else f", median r{med['radius']}"
+                              + (f" > {med['threshold']} px" if "threshold" in med else "")): {
+            "estimator": "deepflow", "upscale": up, "tiles": 2,
+            **({} if med is None else {"median": med})}
+        for up in (1.5, 1.75)
+        for med in (None, {"radius": 7, "sigma": 10.0},
+                    {"radius": 7, "sigma": 10.0, "threshold": 0.3})
+    },
+}  # fmt: skip
+
+
+def final(args: argparse.Namespace) -> None:
+    """The final candidates: EPE (plain and under a lighting ramp) and time on all pairs."""
+    root = evaluate.find_middlebury(args.data)
+    if root is None:
+        sys.exit("Middlebury data not found: pass --data DIR")
+    pairs = evaluate.load_middlebury(root)
+    lit = [_lit(p) for p in pairs]
+    _epe, baseline, budget = TARGETS[args.preset]
+    base = BASELINES[baseline]
+    timing = pairs if args.preset != "accurate" else pairs[::4]
+    print(f"{args.preset}: budget ×{budget:.2f} {baseline}\n")
+    print(f"{'candidate':48s} {'EPE':>6s} {'lit':>6s} {'time':>7s}")
+    for name, cfg in FINAL_CANDIDATES[args.preset].items():
+        e = np.mean(score(cfg, pairs))
+        e_lit = np.mean([
+            evaluate.score(presets.pipeline(p.frame0, _as_uint8(p.frame1), **cfg), p.truth).epe
+            for p in lit
+        ])  # fmt: skip
+        ratio, _ms, _bms = time_ratio(
+            lambda a, b, c=cfg: presets.pipeline(a, b, **c), base, timing, args.reps
+        )
+        print(f"{name:48s} {e:6.3f} {e_lit:6.3f} ×{ratio:6.2f}   {json.dumps(cfg)}", flush=True)
+
+
+def _as_uint8(img: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
 def _lit(pair: evaluate.Pair) -> evaluate.Pair:
     """frame1 under a horizontal illumination ramp (×0.85 … ×1.2): real scenes do this."""
     f1 = np.asarray(pair.frame1, np.float64)
@@ -374,8 +446,12 @@ def main() -> None:
     )
     c.add_argument("--methods", default="fast,balanced,accurate,dis-fast,dis-medium,deepflow")
     c.add_argument("--data", default=None)
+    fi = sub.add_parser("final", help="time and score the final hand-written candidates")
+    fi.add_argument("preset", choices=list(TARGETS))
+    fi.add_argument("--reps", type=int, default=3)
+    fi.add_argument("--data", default=None)
     args = ap.parse_args()
-    {"search": search, "report": report, "check": check}[args.cmd](args)
+    {"search": search, "report": report, "check": check, "final": final}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -100,7 +100,11 @@ def weighted_median(
     futures = [
         _pool().submit(call_opencv, "weighted median", functools.partial(one, c)) for c in (0, 1)
     ]
-    return np.dstack([f.result() for f in futures])
+    out = np.dstack([f.result() for f in futures])
+    if threshold is None:
+        return out
+    moved = np.hypot(out[..., 0] - flow[..., 0], out[..., 1] - flow[..., 1]) > threshold
+    return np.where(moved[..., None], out, flow)
 
 
 def variational_refinement(
