@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import platform
 import sys
 from pathlib import Path
@@ -52,6 +53,17 @@ def check_targets(summaries: list[evaluate.Summary]) -> list[str]:
     return lines
 
 
+def _chunks(text: str, width: int) -> list[str]:
+    words, lines, line = text.split(" "), [], ""
+    for w in words:
+        if line and len(line) + len(w) + 1 > width:
+            lines.append(line + " ")
+            line = w
+        else:
+            line = f"{line} {w}" if line else w
+    return [*lines, line]
+
+
 def write_measured(summaries: list[evaluate.Summary], command: str) -> None:
     by = {s.method: s for s in summaries}
     base = {n: by[n].ms for n in ("dis-fast", "dis-medium", "deepflow") if n in by}
@@ -61,7 +73,7 @@ def write_measured(summaries: list[evaluate.Summary], command: str) -> None:
         + ", ".join(f"{k} {v:.1f} ms" for k, v in base.items())
     )
     rows = "\n".join(
-        f"    {s.method!r}: ({s.epe:.3f}, {s.ae:.2f}, {s.ms:.1f}),"
+        f"    {json.dumps(s.method)}: ({s.epe:.3f}, {s.ae:.2f}, {s.ms:.1f}),"
         for s in summaries
         if s.method in estimators.method_names()
     )
@@ -69,8 +81,10 @@ def write_measured(summaries: list[evaluate.Summary], command: str) -> None:
         '"""Accuracy and speed of every registered method, as ``flowdir methods`` shows them.\n\n'
         "Written by ``bench/accuracy.py --write-measured``; do not edit by hand.\n"
         '"""\n\n'
-        f"MEASURED_COMMAND = {command!r}\n"
-        f"MEASURED_NOTE = {note!r}\n\n"
+        f"MEASURED_COMMAND = {json.dumps(command)}\n"
+        "MEASURED_NOTE = (\n"
+        + "".join(f"    {json.dumps(part, ensure_ascii=False)}\n" for part in _chunks(note, 80))
+        + ")\n\n"
         "#: name -> (mean EPE px, mean AE °, median ms per pair) on the 8 Middlebury pairs\n"
         f"MEASURED: dict[str, tuple[float, float, float]] = {{\n{rows}\n}}\n",
         encoding="utf-8",

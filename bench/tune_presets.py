@@ -31,6 +31,15 @@ Middlebury lacks: that is what sent ``mean_normalization`` back to True.
 ``report`` prints the speed/accuracy front, the best configuration within the
 budget, and a leave-one-sequence-out check: for each sequence, the configuration
 that is best on the other seven, and its error on the held-out one.
+
+The procedure that gave the presets (results in bench/results/): a wide random search
+per preset, a dense local pass near the budget, then ``final``: a few hand-simplified
+candidates (only the knobs that matter, mean normalisation on) timed on all pairs;
+the preset is the most accurate candidate within the budget. ``check`` and the
+synthetic suite (tests/test_estimators.py) guard against overfitting Middlebury.
+Lesson from the accurate grid: the "tiles" stage of the first pass (DeepFlow in two
+bands at once) only looked useful under load; DeepFlow already uses both cores, so
+it was removed and its rows there are equivalent to single-band runs.
 """
 
 from __future__ import annotations
@@ -123,7 +132,6 @@ def _sample(rng: random.Random, preset: str, local: bool = False) -> dict[str, A
         cfg: dict[str, Any] = {
             "estimator": "deepflow",
             "upscale": rng.choice([1.0, 1.25, 1.5, 1.75, 2.0]),
-            "tiles": 2,
         }
         if rng.random() < 0.8:
             cfg["median"] = {
@@ -197,7 +205,7 @@ def accurate_grid(pairs: list[evaluate.Pair], timing_pairs: list[evaluate.Pair],
     done = [json.loads(line)["config"] for line in lines]
     with out.open("a") as f:
         for up in (1.0, 1.25, 1.5, 1.75, 2.0):
-            base_cfg = {"estimator": "deepflow", "upscale": up, "tiles": 2}
+            base_cfg = {"estimator": "deepflow", "upscale": up}
             todo = [
                 m
                 for m in medians
@@ -357,13 +365,10 @@ FINAL_CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
             **_dis(**_M0, patch_size=6, refine_iterations=1), **_HALF},
     },
     "accurate": {
-        f"DeepFlow ×{up}" + ("" if med is None else f", median r{med['radius']}"
-                              + (f" > {med['threshold']} px" if "threshold" in med else "")): {
-            "estimator": "deepflow", "upscale": up, "tiles": 2,
-            **({} if med is None else {"median": med})}
-        for up in (1.5, 1.75)
-        for med in (None, {"radius": 7, "sigma": 10.0},
-                    {"radius": 7, "sigma": 10.0, "threshold": 0.3})
+        f"DeepFlow ×{up}" + ("" if med is None else ", median r9 > 0.5 px"): {
+            "estimator": "deepflow", "upscale": up, **({} if med is None else {"median": med})}
+        for up in (1.25, 1.35, 1.4, 1.5, 1.75)
+        for med in (None, {"radius": 9, "sigma": 10.0, "threshold": 0.5})
     },
 }  # fmt: skip
 

@@ -226,7 +226,7 @@ def estimate(
     --------
     >>> import numpy as np
     >>> from flowdir import evaluate
-    >>> a = evaluate.texture((64, 64), seed=3)
+    >>> a = evaluate.texture((128, 128), seed=3)
     >>> b = evaluate.fourier_shift(a, 2.0, 1.0)
     >>> f = estimate(a, b, method="fast", fps=25)
     >>> round(float(np.median(f.dx)), 1), round(float(np.median(f.dy)), 1), f.dt

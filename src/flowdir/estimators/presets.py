@@ -1,10 +1,12 @@
 """The presets ``fast``, ``balanced`` and ``accurate``: measured points on the speed/accuracy front.
 
 Each preset is one configuration of :func:`pipeline`: an estimator (DIS with tuned
-knobs, or DeepFlow on enlarged frames split into bands that run in parallel), then
-optional variational refinement and an image-guided weighted median. The
+knobs, or DeepFlow on enlarged frames), then optional variational refinement and an
+image-guided weighted median. The
 configurations were chosen by ``bench/tune_presets.py`` on the 8 Middlebury training
 pairs (all together, checked leave-one-sequence-out and on the synthetic suite).
+Mean normalisation of DIS patches stays on although Middlebury does not need it:
+under an illumination ramp (``tune_presets.py check``) turning it off costs 8 px.
 """
 
 from __future__ import annotations
@@ -41,7 +43,6 @@ def pipeline(
     estimator: str = "dis",
     dis: Mapping[str, Any] | None = None,
     upscale: float = 1.0,
-    tiles: int = 1,
     refine_scale: float | None = None,
     refinement: Mapping[str, Any] | None = None,
     median: Mapping[str, Any] | None = None,
@@ -57,9 +58,6 @@ def pipeline(
         Keyword arguments of :func:`flowdir.estimators.opencv.dis`.
     upscale : float
         Run the estimator on frames enlarged by this factor (≥ 1).
-    tiles : int
-        Split the (enlarged) frames into this many overlapping bands solved in
-        parallel threads.
     refine_scale : float, optional
         Run variational refinement at this fraction of full resolution (1 or ½).
     refinement : mapping, optional
@@ -73,8 +71,6 @@ def pipeline(
         (dx, dy) in px; dy down.
     """
     solve = _estimator(estimator, dis)
-    if tiles > 1:
-        solve = functools.partial(refine.tiled, solve, tiles=tiles)
     flow = (
         refine.upsampled(solve, frame0, frame1, upscale)
         if upscale != 1.0
@@ -119,9 +115,11 @@ class Preset:
 # Chosen by bench/tune_presets.py (see bench/results/ and the module docstring). Numbers:
 # mean EPE on the 8 Middlebury pairs; time as a multiple of the raw baseline, same run.
 PRESETS: dict[str, Preset] = {
-    # 0.619 px at ≈1.3× raw DIS fast: DIS fast's patches, but solved at half resolution
-    # with a single descent step and no variational refinement (which costs more there
-    # than it gains).
+    # 0.619 px at ≈1.3× raw DIS fast (the budget's edge): DIS fast's patches solved at half
+    # resolution, one gradient step per propagation pass and no variational refinement
+    # (at half resolution it costs more than it gains). Target 0.60 px not reached.
+    # Its single step under-converges where the pyramid is shallow (frames under ~100 px:
+    # a 2 px shift of a 64 px frame reads 1.5 px); dis-fast is the better choice there.
     "fast": Preset(
         "DIS at half resolution, one descent step, no refinement",
         {
@@ -134,8 +132,9 @@ PRESETS: dict[str, Preset] = {
             },
         },
     ),
-    # 0.442 px at ≈1.3× raw DIS medium: DIS at full resolution with small sparse patches
-    # and short descents, then one variational refinement step at half resolution.
+    # 0.442 px at ≈1.1–1.3× raw DIS medium: DIS at full resolution with small sparse
+    # patches and short descents, then one variational refinement step at half
+    # resolution. Target 0.40 px not reached (Urban3's repetitive facade defeats DIS).
     "balanced": Preset(
         "DIS at full resolution, small sparse patches, refined at half resolution",
         {
@@ -152,16 +151,17 @@ PRESETS: dict[str, Preset] = {
             "refinement": {"iterations": 1},
         },
     ),
-    # ≈0.246 px at ≈2.1× raw DeepFlow with two free cores (3.7× its CPU time): DeepFlow on
-    # frames enlarged 1.75×, in two bands at once, then an image-guided weighted median
-    # that only replaces vectors it moves by more than 0.3 px (outliers).
+    # 0.255 px at ≈2.1× raw DeepFlow (≈1.8 s at the README's speed): DeepFlow on frames
+    # enlarged 1.35× (a finer grid for thin structures and sub-pixel motion), then an
+    # image-guided weighted median that only replaces vectors it moves by more than
+    # 0.5 px (outliers). Target 0.25 px missed by 0.005 px: ×1.5 reaches 0.249 px but
+    # takes ≈2.3-2.5× DeepFlow, over the 2 s budget; ×1.75 gives 0.245 px at ≈3.3×.
     "accurate": Preset(
-        "DeepFlow on 1.75× enlarged frames (2 parallel bands) + weighted-median outlier filter",
+        "DeepFlow on 1.35× enlarged frames + weighted-median outlier filter",
         {
             "estimator": "deepflow",
-            "upscale": 1.75,
-            "tiles": 2,
-            "median": {"radius": 7, "sigma": 10.0, "threshold": 0.3},
+            "upscale": 1.35,
+            "median": {"radius": 9, "sigma": 10.0, "threshold": 0.5},
         },
     ),
 }

@@ -1,4 +1,4 @@
-"""Pipeline stages around an estimator: upsampling, parallel tiles, refinement, filtering.
+"""Pipeline stages around an estimator: upsampling, variational refinement, weighted median.
 
 The presets are built from these. Flows are (H, W, 2) float32 (dx, dy) in pixels,
 dx right and dy **down**; frames are 8-bit gray.
@@ -18,16 +18,15 @@ from numpy.typing import NDArray
 from ..motion import FlowdirError
 from .opencv import Flow, cached, call_opencv
 
-__all__ = ["tiled", "upsampled", "variational_refinement", "weighted_median"]
+__all__ = ["upsampled", "variational_refinement", "weighted_median"]
 
 Solver = Callable[[NDArray[np.uint8], NDArray[np.uint8]], Flow]
 
 
 @functools.cache
 def _pool() -> ThreadPoolExecutor:
-    # OpenCV releases the GIL, so single-threaded solvers (DeepFlow, the weighted
-    # median) run side by side on the cores OpenCV's own parallel loops leave idle.
-    return ThreadPoolExecutor(max(2, os.cpu_count() or 2), thread_name_prefix="flowdir-tile")
+    # OpenCV releases the GIL: the two flow components' weighted medians run side by side.
+    return ThreadPoolExecutor(max(2, os.cpu_count() or 2), thread_name_prefix="flowdir-median")
 
 
 def upsampled(solver: Solver, frame0: NDArray, frame1: NDArray, scale: float) -> Flow:
@@ -50,25 +49,6 @@ def upsampled(solver: Solver, frame0: NDArray, frame1: NDArray, scale: float) ->
     flow[..., 0] *= w / size[0]
     flow[..., 1] *= h / size[1]
     return flow
-
-
-def tiled(solver: Solver, frame0: NDArray, frame1: NDArray, tiles: int, overlap: int = 64) -> Flow:
-    """``solver`` run on ``tiles`` horizontal bands at once (threads), stitched.
-
-    Bands overlap by ``overlap`` px on each side of a seam and each keeps its own
-    half of the overlap, so a seam is ``overlap`` px away from any band's border.
-    Worth it only for solvers that use one core (DeepFlow does).
-    """
-    h = frame0.shape[0]
-    if tiles <= 1 or h < 2 * tiles * overlap:
-        return solver(frame0, frame1)
-    cuts = [round(i * h / tiles) for i in range(tiles + 1)]
-    bands = [(max(0, cuts[i] - overlap), min(h, cuts[i + 1] + overlap)) for i in range(tiles)]
-    futures = [_pool().submit(solver, frame0[a:b], frame1[a:b]) for a, b in bands]
-    out = np.empty((*frame0.shape[:2], 2), np.float32)
-    for i, ((a, _b), fut) in enumerate(zip(bands, futures, strict=True)):
-        out[cuts[i] : cuts[i + 1]] = fut.result()[cuts[i] - a : cuts[i + 1] - a]
-    return out
 
 
 def weighted_median(
