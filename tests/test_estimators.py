@@ -338,3 +338,30 @@ def test_pipeline_rejects_an_unknown_estimator() -> None:
     a = evaluate.texture((32, 32), seed=1).astype(np.uint8)
     with pytest.raises(FlowdirError, match="estimator='raft' is not allowed"):
         pipeline(a, a, estimator="raft")
+
+
+@pytest.mark.parametrize("shape", [(48, 64), (64, 80), (96, 128), (200, 260)])
+def test_fast_holds_on_small_frames(shape: tuple[int, int]) -> None:
+    # tuned on 584×388 frames, it must not break on a small crop (a shallow pyramid)
+    a = evaluate.texture(shape, seed=2)
+    b = evaluate.fourier_shift(a, 5.0, 3.0)
+    f = estimate(a, b, method="fast")
+    assert float(np.median(np.hypot(f.dx - 5.0, f.dy - 3.0))) < 0.05
+
+
+@pytest.mark.parametrize("method", ["dis-ultrafast", "dis-fast", "dis-medium", "fast"])
+def test_dis_results_do_not_depend_on_earlier_calls(method: str) -> None:
+    # DIS changes its own settings during a first call on a small frame; a result must
+    # be the same whether it is a thread's first call or a later one
+    import threading
+
+    a = evaluate.texture((64, 80), seed=5)
+    b = evaluate.fourier_shift(a, 1.5, 0.0)
+    c = evaluate.fourier_shift(a, -2.0, 1.0)
+    first: list = []
+    t = threading.Thread(target=lambda: first.append(estimate(a, b, method=method)))
+    t.start()
+    t.join()
+    estimate(a, c, method=method)
+    later = estimate(a, b, method=method)
+    assert np.array_equal(first[0].dx, later.dx) and np.array_equal(first[0].dy, later.dy)

@@ -871,13 +871,13 @@ def _compute(
         key = (msg["video"], msg["chunk"])
         live[key] = max(live.get(key, 0), msg["pairs"])
 
+    futures: dict[Any, tuple[str, Job]] = {}
     try:
         result.dashboard = client.dashboard_link
         if on_dashboard is not None and result.dashboard:
             on_dashboard(result.dashboard)
         client.subscribe_topic(TOPIC, on_event)
         probes = client.map(_probe, todo, key=[f"probe-{j.video}-{token}" for j in todo])
-        futures: dict[Any, tuple[str, Job]] = {}
         pairs_total = 0
         for job, fut in zip(todo, probes, strict=True):
             try:
@@ -941,6 +941,11 @@ def _compute(
                     )
                 fut.release()
             report()
+    except BaseException:
+        # Ctrl-C (or an error here): stop what is still queued or running, so no video
+        # is finished behind the user's back; finished chunks stay for the next run.
+        client.cancel(list(futures), force=True)
+        raise
     finally:
         try:
             client.unsubscribe_topic(TOPIC)

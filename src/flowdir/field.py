@@ -567,7 +567,7 @@ def _fit_camera(
 ) -> CameraMotion | None:
     """RANSAC fit of the global motion; (dx, dy) sample every ``pixel_step``-th pixel."""
     h, w = dx.shape
-    step = max(1, int(math.sqrt(h * w / 1500)))  # ~1500 samples: plenty for 6–8 parameters
+    step = max(1, int(math.sqrt(h * w / 800)))  # ~800 samples: plenty for 6–8 parameters
     ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
     keep = np.ones(ys.shape, bool) if mask is None else mask[ys, xs]
     ys, xs = ys[keep], xs[keep]
@@ -582,16 +582,14 @@ def _fit_camera(
             dst,
             method=cv2.RANSAC,
             ransacReprojThreshold=threshold,
-            maxIters=2000,
-            confidence=0.995,
+            maxIters=1000,
+            confidence=0.99,
         )
         if m is None:
             return None
         m = np.vstack([m, [0.0, 0.0, 1.0]])
     else:
-        m, inl = cv2.findHomography(
-            src, dst, cv2.RANSAC, threshold, maxIters=2000, confidence=0.995
-        )
+        m, inl = cv2.findHomography(src, dst, cv2.RANSAC, threshold, maxIters=1000, confidence=0.99)
         if m is None:
             return None
         m = m / m[2, 2]
@@ -633,6 +631,19 @@ def _region_mask(region: Region, shape: tuple[int, int]) -> NDArray[np.bool_]:
     return m
 
 
+def _percentiles(a: NDArray, qs: tuple[float, ...]) -> tuple[float, ...]:
+    """Linear-interpolated percentiles (numpy's default method) from one partition."""
+    n = a.size
+    pos = [q / 100 * (n - 1) for q in qs]
+    lo = [int(math.floor(p)) for p in pos]
+    kth = sorted({k for i in lo for k in (i, min(i + 1, n - 1))})
+    part = np.partition(a, kth)
+    return tuple(
+        float(part[i]) + (p - i) * (float(part[min(i + 1, n - 1)]) - float(part[i]))
+        for p, i in zip(pos, lo, strict=True)
+    )
+
+
 def _stats(
     dx: NDArray[np.float32],
     dy: NDArray[np.float32],
@@ -654,7 +665,7 @@ def _stats(
     total = float(lm.sum(dtype=np.float64))
     mean = circular.from_sums(sx, sy, total, int(lm.size), reference=reference, units=units)
     if lm.size:
-        p10, p50, p90 = (float(v) for v in np.percentile(lm, [10, 50, 90]))
+        p10, p50, p90 = _percentiles(lm, (10, 50, 90))
         smean = total / lm.size
         if dt is not None:
             p10, p50, p90, smean = p10 / dt, p50 / dt, p90 / dt, smean / dt

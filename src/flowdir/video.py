@@ -14,6 +14,7 @@ holding a bounded number of frames in memory whatever the length of the input.
 
 from __future__ import annotations
 
+import collections
 import glob as globlib
 import math
 import os
@@ -844,6 +845,7 @@ def track(
     compensate: bool = False,
     smooth: int = 5,
     stats_step: int | None = None,
+    workers: int | None = None,
     keep_flow: bool = False,
     fps: float | None = None,
     start: float | None = None,
@@ -887,6 +889,8 @@ def track(
     stats_step : int, optional
         Statistics use every ``stats_step``-th pixel in each direction (default:
         about ``STATS_SAMPLES`` samples); the flow itself is computed in full.
+    workers : int, optional
+        Pairs computed at once (default: one per core).
     keep_flow : bool
         Attach each pair's FlowField and frames to its result (annotated video).
     fps, start, end, step, scale, max_frames, color
@@ -951,8 +955,8 @@ def track(
         return stats, per_region
 
     def finish(job: tuple[Any, ...]) -> PairResult:
-        index, prev, cur, flow, fut = job
-        stats, per_region = fut.result()
+        index, prev, cur, fut = job
+        flow, (stats, per_region) = fut.result()
         values = {"frame": _scope_values(stats)}
         values.update((n, _scope_values(st)) for n, st in per_region.items())
         smoothed, alerts = temporal.update(prev.t, values)
@@ -969,11 +973,22 @@ def track(
             (prev, cur) if keep_flow else None,
         )
 
-    # Three stages run at once: decoding (a thread, a few frames ahead), flow for
-    # pair k+1 (here; OpenCV releases the GIL) and statistics for pair k (a worker).
+    # Decoding runs in a thread a few frames ahead; `workers` pairs are in flight at
+    # once, each computing its flow and statistics in a pool thread (OpenCV and numpy
+    # release the GIL). OpenCV's own threads split one small DIS problem poorly, so
+    # whole pairs side by side use the cores better; results are taken in order.
+    n_workers = max(1, int(workers if workers is not None else (os.cpu_count() or 1)))
+
+    def solve(prev: Frame, cur: Frame) -> tuple[FlowField, tuple[FlowStats, dict]]:
+        flow = estimate(prev.gray, cur.gray, method=method, dt=cur.t - prev.t, **params)
+        return flow, analyse(flow)
+
     frames = _Prefetch(src)
-    worker = ThreadPoolExecutor(1, thread_name_prefix="flowdir-stats")
-    pending = None
+    pool = ThreadPoolExecutor(n_workers, thread_name_prefix="flowdir-pair")
+    cv_threads = cv2.getNumThreads()
+    if n_workers > 1:
+        cv2.setNumThreads(1)  # restored below; whole pairs side by side use the cores
+    in_flight: collections.deque[tuple[int, Frame, Frame, Any]] = collections.deque()
     pair = 0
     try:
         it = iter(frames)
@@ -983,31 +998,29 @@ def track(
         for cur in it:
             if not cur.t > prev.t:  # a repeated timestamp adds no time: skip the frame
                 continue
-            flow = estimate(prev.gray, cur.gray, method=method, dt=cur.t - prev.t, **params)
-            job = (pair, prev, cur, flow, worker.submit(analyse, flow))
-            if pending is not None:
-                yield finish(pending)
-            pending = job
+            in_flight.append((pair, prev, cur, pool.submit(solve, prev, cur)))
+            if len(in_flight) > n_workers:
+                yield finish(in_flight.popleft())
             pair += 1
             prev = cur
-        if pending is not None:
-            yield finish(pending)
-            pending = None
+        while in_flight:
+            yield finish(in_flight.popleft())
     except StreamProblem as exc:
-        if pending is not None:
-            yield finish(pending)
+        while in_flight:
+            yield finish(in_flight.popleft())
         if problems is None:
             raise
         problems.append(exc)
     finally:
         frames.close()
-        worker.shutdown(wait=True, cancel_futures=True)
+        pool.shutdown(wait=True, cancel_futures=True)
+        cv2.setNumThreads(cv_threads)
 
 
 #: Statistics are taken on a regular subsample of about this many pixels (the flow
-#: itself stays full size): medians and circular means of 50 000 samples are as
+#: itself stays full size): medians and circular means of 25 000 samples are as
 #: good as of millions, at a fraction of the time.
-STATS_SAMPLES = 50_000
+STATS_SAMPLES = 25_000
 
 
 def _expectations(expect: Any, scopes: list[str]) -> dict[str, Expectation]:

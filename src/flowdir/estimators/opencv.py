@@ -205,10 +205,14 @@ def dis(
         obj = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
         for k, v in set_knobs:
             getattr(obj, "set" + _DIS_KNOBS[k])(v)
+        # DIS lowers its finest scale during its first call on a frame too small for
+        # it, and that first call then differs from every later one; a throw-away
+        # call settles it, so a result never depends on what the instance saw before.
+        blank = np.zeros(frame0.shape[:2], np.uint8)
+        obj.calc(blank, blank, None)
         return obj
 
-    # One instance per frame size: DIS lowers its finest scale for small frames and
-    # keeps it, so a shared instance would make results depend on earlier inputs.
+    # One instance per frame size: the finest scale it settles on depends on the size.
     key = ("dis", preset, set_knobs, frame0.shape[:2])
     obj = call_opencv("dis", lambda: cached(key, make))
     # Never pass an output array: DIS would take it as the initial flow.

@@ -46,6 +46,7 @@ def pipeline(
     refine_scale: float | None = None,
     refinement: Mapping[str, Any] | None = None,
     median: Mapping[str, Any] | None = None,
+    small: Mapping[str, Any] | None = None,
 ) -> Flow:
     """Flow from a configurable chain of stages, on 8-bit gray frames.
 
@@ -64,12 +65,18 @@ def pipeline(
         Keyword arguments of :func:`flowdir.estimators.refine.variational_refinement`.
     median : mapping, optional
         ``radius`` and ``sigma`` of a final :func:`~flowdir.estimators.refine.weighted_median`.
+    small : mapping, optional
+        ``{"below": px, "dis": {...}}``: DIS keywords that replace ``dis`` for frames
+        whose longer side is below ``below`` px, where DIS's pyramid is too shallow
+        for few descent steps to converge.
 
     Returns
     -------
     ndarray of float32, shape (H, W, 2)
         (dx, dy) in px; dy down.
     """
+    if small is not None and max(frame0.shape[:2]) < small["below"]:
+        dis = {**(dis or {}), **small["dis"]}
     solve = _estimator(estimator, dis)
     flow = (
         refine.upsampled(solve, frame0, frame1, upscale)
@@ -118,8 +125,10 @@ PRESETS: dict[str, Preset] = {
     # 0.619 px at ≈1.3× raw DIS fast (the budget's edge): DIS fast's patches solved at half
     # resolution, one gradient step per propagation pass and no variational refinement
     # (at half resolution it costs more than it gains). Target 0.60 px not reached.
-    # Its single step under-converges where the pyramid is shallow (frames under ~100 px:
-    # a 2 px shift of a 64 px frame reads 1.5 px); dis-fast is the better choice there.
+    # Half resolution and one step fail where the pyramid is shallow (longer side
+    # < 128 px: a 1.5 px shift of a 64×80 frame read 1.43 px, a (5, 3) px shift 1.6 px
+    # off); such small frames are solved at full resolution with 4 steps (< 1 ms), exact
+    # to 0.001 px on those cases.
     "fast": Preset(
         "DIS at half resolution, one descent step, no refinement",
         {
@@ -130,6 +139,7 @@ PRESETS: dict[str, Preset] = {
                 "descent_iterations": 2,
                 "refine_iterations": 0,
             },
+            "small": {"below": 128, "dis": {"finest_scale": 0, "descent_iterations": 4}},
         },
     ),
     # 0.442 px at ≈1.1–1.3× raw DIS medium: DIS at full resolution with small sparse
