@@ -310,8 +310,8 @@ class Texture:
         rng = np.random.default_rng(seed)
         f = np.exp(rng.uniform(math.log(min_frequency), math.log(max_frequency), components))
         theta = rng.uniform(0, 2 * math.pi, components)
-        # cos/sin here build frequency vectors, not directions of motion.
-        freqs = np.stack([f * np.cos(theta), f * np.sin(theta)], axis=1)
+        ux, uy = motion.unit_vector(theta, units="rad", y_axis="up")  # (cos θ, sin θ)
+        freqs = np.stack([f * ux, f * uy], axis=1)
         if periodic is not None:
             h, w = periodic
             freqs = np.stack([np.round(freqs[:, 0] * w) / w, np.round(freqs[:, 1] * h) / h], 1)
@@ -535,8 +535,8 @@ def synthetic_suite(shape: tuple[int, int] = (192, 256), seed: int = 0) -> list[
             name="shift-large"
         ),
     ]
-    th = math.radians(2.0)
-    rot = [[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]]  # clockwise on screen
+    c, s = motion.unit_vector(2.0, y_axis="up")  # (cos 2°, sin 2°)
+    rot = [[c, -s], [s, c]]  # with y down this turns the picture clockwise on screen
     pairs.append(affine_pair(shape, rot, seed=seed + 2, name="rotation"))
     pairs.append(
         affine_pair(
