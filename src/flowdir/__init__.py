@@ -8,6 +8,7 @@ The main entry points, imported on first use (so the calculator starts fast):
 
 * :func:`compute` — the calculator (:mod:`flowdir.motion`);
 * :func:`estimate` — optical flow between two frames → :class:`FlowField`;
+* :func:`analyze_pair` — two frames → dominant direction, speed, camera motion;
 * :func:`track`, :func:`analyze_video` — direction and speed over a video.
 """
 
@@ -17,10 +18,19 @@ from typing import Any
 
 from .motion import FlowdirError, compute
 
-__all__ = ["FlowField", "FlowdirError", "analyze_video", "compute", "estimate", "track"]
+__all__ = [
+    "FlowField",
+    "FlowdirError",
+    "analyze_pair",
+    "analyze_video",
+    "compute",
+    "estimate",
+    "track",
+]
 
 _LAZY = {
     "estimate": ("flowdir.estimators", "estimate"),
+    "analyze_pair": ("flowdir.pair", "analyze_pair"),
     "FlowField": ("flowdir.field", "FlowField"),
     "track": ("flowdir.video", "track"),
     "analyze_video": ("flowdir.video", "analyze_video"),

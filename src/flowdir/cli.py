@@ -515,46 +515,25 @@ def pair(
     \b
     Example:  flowdir pair frame10.png frame11.png --fps 30 --json
     """
-    import time
 
-    from . import estimators
     from .field import Region
+    from .pair import analyze_pair
 
-    region = Region.parse(roi) if roi else None
-    t0 = time.perf_counter()
-    flow = estimators.estimate(
-        frame0, frame1, method=method, dt=dt, fps=fps, consistency=not no_consistency
-    )
-    ms = (time.perf_counter() - t0) * 1e3
-    stats = flow.statistics(
+    result = analyze_pair(
+        frame0,
+        frame1,
+        method=method,
+        dt=dt,
+        fps=fps,
         reference=reference,
-        region=region,
+        region=Region.parse(roi) if roi else None,
         noise_floor=noise_floor,
         camera=None if camera == "none" else camera,
+        consistency=not no_consistency,
+        bins=bins,
     )
-    hist = flow.histogram(
-        bins=bins, reference=reference, region=region, noise_floor=stats.noise_floor
-    )
-    out = stats.to_dict()
-    vx, vy = motion.velocity(
-        stats.mean_dx, stats.mean_dy if y_axis == "down" else -stats.mean_dy, dt=flow.dt
-    )
-    out.update(
-        vx=float(vx),
-        vy=float(vy),
-        y_axis=y_axis,
-        method=flow.method,
-        ms=ms,
-        width=flow.shape[1],
-        height=flow.shape[0],
-        dt=flow.dt,
-        roi=None if region is None else region.to_dict(),
-        histogram={
-            "centers_deg": [float(c) for c in hist.centers],
-            "fractions": [float(f) for f in hist.fractions],
-            "weights": hist.weights,
-        },
-    )
+    flow, stats, hist = result.flow, result.stats, result.histogram
+    out = result.to_dict(y_axis=y_axis)
     if save_flow:
         from . import io
 
@@ -603,7 +582,7 @@ def _print_pair(r: dict[str, Any]) -> None:
             f"median {_fmt(r['speed'], 4)} {su} (p10 {_fmt(r['speed_p10'], 3)}, "
             f"p90 {_fmt(r['speed_p90'], 3)})",
         ),
-        ("velocity", f"vx {_fmt(r['vx'], 4)}, vy {_fmt(r['vy'], 4)} {su} (y {r['y_axis']})"),
+        ("mean v", f"vx {_fmt(r['vx'], 4)}, vy {_fmt(r['vy'], 4)} {su} (y {r['y_axis']})"),
         ("coherence", f"{_fmt(r['coherence'], 3)} (1 = all pixels move one way)"),
         (
             "moving",
@@ -638,6 +617,66 @@ def _print_pair(r: dict[str, Any]) -> None:
         if r.get(key):
             rows.append(("wrote", ", ".join(r[key]) if isinstance(r[key], list) else r[key]))
     click.echo("\n".join(f"{k:<10} {v}" for k, v in rows))
+
+
+def _analysis_options(f: Any) -> Any:
+    """The options ``flowdir video`` and ``flowdir batch`` share, in one place."""
+    f = click.option(
+        "--calibrate",
+        metavar="x1,y1,x2,y2,METRES",
+        help="Two pixels a known distance apart (instead of --m-per-px).",
+    )(f)
+    f = click.option("--m-per-px", type=float, help="Metres per pixel: adds m/s and km/h.")(f)
+    f = click.option(
+        "--smooth",
+        type=int,
+        default=5,
+        show_default=True,
+        help="Pairs in the smoothed direction (circular moving mean).",
+    )(f)
+    f = click.option(
+        "--compensate",
+        is_flag=True,
+        help="Judge --expect on motion relative to the scene (moving camera).",
+    )(f)
+    f = click.option("--camera", type=CAMERA_CHOICE, default="affine", show_default=True)(f)
+    f = click.option(
+        "--hysteresis",
+        type=float,
+        default=5.0,
+        show_default=True,
+        help="Degrees inside the tolerance needed to end an alert.",
+    )(f)
+    f = click.option(
+        "--alert-after",
+        type=float,
+        default=0.5,
+        show_default=True,
+        help="Seconds a deviation (or a return) must last.",
+    )(f)
+    f = click.option(
+        "--expect",
+        "expects",
+        multiple=True,
+        metavar="[NAME:]DIR±TOL",
+        help="Expected direction, e.g. 90±30 (degrees in --reference).",
+    )(f)
+    f = click.option("--grid", metavar="RxC", help="Rows per grid cell too, e.g. 2x3.")(f)
+    f = click.option(
+        "--roi",
+        "rois",
+        multiple=True,
+        metavar="[NAME=]x,y,w,h",
+        help="A region with its own rows (and alerts); repeatable.",
+    )(f)
+    f = click.option("--reference", type=REFERENCE_CHOICE, default="right-ccw", show_default=True)(
+        f
+    )
+    f = click.option("--scale", "resize", type=float, help="Resize frames by this factor first.")(f)
+    f = click.option(
+        "--step", type=int, default=1, show_default=True, help="Pairs are this many frames apart."
+    )(f)
+    return f
 
 
 # --- video -----------------------------------------------------------------------------
@@ -689,60 +728,8 @@ def _parse_expect(texts: tuple[str, ...], after: float, hysteresis: float) -> An
 @click.option("--fps", type=float, help="Frame rate of an image sequence (folder or glob).")
 @click.option("--start", type=float, help="Start at this time, s.")
 @click.option("--end", type=float, help="Stop at this time, s.")
-@click.option(
-    "--step", type=int, default=1, show_default=True, help="Pairs are this many frames apart."
-)
-@click.option("--scale", "resize", type=float, help="Resize frames by this factor first.")
 @click.option("--max-frames", type=int, help="Stop after this many frames.")
-@click.option("--reference", type=REFERENCE_CHOICE, default="right-ccw", show_default=True)
-@click.option(
-    "--roi",
-    "rois",
-    multiple=True,
-    metavar="[NAME=]x,y,w,h",
-    help="A region with its own rows (and alerts); repeatable.",
-)
-@click.option("--grid", metavar="RxC", help="Rows per grid cell too, e.g. 2x3.")
-@click.option(
-    "--expect",
-    "expects",
-    multiple=True,
-    metavar="[NAME:]DIR±TOL",
-    help="Expected direction, e.g. 90±30 (degrees in --reference).",
-)
-@click.option(
-    "--alert-after",
-    type=float,
-    default=0.5,
-    show_default=True,
-    help="Seconds a deviation (or a return) must last.",
-)
-@click.option(
-    "--hysteresis",
-    type=float,
-    default=5.0,
-    show_default=True,
-    help="Degrees inside the tolerance needed to end an alert.",
-)
-@click.option("--camera", type=CAMERA_CHOICE, default="affine", show_default=True)
-@click.option(
-    "--compensate",
-    is_flag=True,
-    help="Judge --expect on motion relative to the scene (moving camera).",
-)
-@click.option(
-    "--smooth",
-    type=int,
-    default=5,
-    show_default=True,
-    help="Pairs in the smoothed direction (circular moving mean).",
-)
-@click.option("--m-per-px", type=float, help="Metres per pixel: adds m/s and km/h.")
-@click.option(
-    "--calibrate",
-    metavar="x1,y1,x2,y2,METRES",
-    help="Two pixels a known distance apart (instead of --m-per-px).",
-)
+@_analysis_options
 @click.option("--out", type=click.Path(dir_okay=False), help="Rows: .csv, .jsonl or .parquet.")
 @click.option("--events", type=click.Path(dir_okay=False), help="Alerts: .csv/.jsonl/.parquet.")
 @click.option("--annotate", type=click.Path(dir_okay=False), help="Annotated video (.mp4).")
@@ -1014,59 +1001,7 @@ def serve(
     "--method", default="fast", show_default=True, help="Preset or method (see 'flowdir methods')."
 )
 @click.option("--fps", type=float, help="Frame rate of image folders (each is one sequence).")
-@click.option(
-    "--step", type=int, default=1, show_default=True, help="Pairs are this many frames apart."
-)
-@click.option("--scale", "resize", type=float, help="Resize frames by this factor first.")
-@click.option("--reference", type=REFERENCE_CHOICE, default="right-ccw", show_default=True)
-@click.option(
-    "--roi",
-    "rois",
-    multiple=True,
-    metavar="[NAME=]x,y,w,h",
-    help="A region with its own rows (and alerts); repeatable.",
-)
-@click.option("--grid", metavar="RxC", help="Rows per grid cell too, e.g. 2x3.")
-@click.option(
-    "--expect",
-    "expects",
-    multiple=True,
-    metavar="[NAME:]DIR±TOL",
-    help="Expected direction, e.g. 90±30 (degrees in --reference).",
-)
-@click.option(
-    "--alert-after",
-    type=float,
-    default=0.5,
-    show_default=True,
-    help="Seconds a deviation (or a return) must last.",
-)
-@click.option(
-    "--hysteresis",
-    type=float,
-    default=5.0,
-    show_default=True,
-    help="Degrees inside the tolerance needed to end an alert.",
-)
-@click.option("--camera", type=CAMERA_CHOICE, default="affine", show_default=True)
-@click.option(
-    "--compensate",
-    is_flag=True,
-    help="Judge --expect on motion relative to the scene (moving camera).",
-)
-@click.option(
-    "--smooth",
-    type=int,
-    default=5,
-    show_default=True,
-    help="Pairs in the smoothed direction (circular moving mean).",
-)
-@click.option("--m-per-px", type=float, help="Metres per pixel: adds m/s and km/h.")
-@click.option(
-    "--calibrate",
-    metavar="x1,y1,x2,y2,METRES",
-    help="Two pixels a known distance apart (instead of --m-per-px).",
-)
+@_analysis_options
 @click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
 @click.option("--quiet", is_flag=True, help="No progress bar or dashboard link.")
 def batch(

@@ -11,7 +11,6 @@ from __future__ import annotations
 import base64
 import io
 import threading
-import time
 from typing import Any
 
 import cv2
@@ -51,39 +50,24 @@ def analyse_pair(
     ``expect`` (an :class:`~flowdir.video.Expectation`) adds how far the dominant
     direction is from the expected one; ``params`` go to the method.
     """
-    from ..estimators import estimate
+    from ..pair import analyze_pair
 
-    t0 = time.perf_counter()
-    flow = estimate(
-        frame0, frame1, method=method, dt=dt, fps=fps, consistency=consistency, **(params or {})
+    result = analyze_pair(
+        frame0,
+        frame1,
+        method=method,
+        dt=dt,
+        fps=fps,
+        reference=reference,
+        region=region,
+        camera=camera,
+        noise_floor=noise_floor,
+        consistency=consistency,
+        bins=bins,
+        **(params or {}),
     )
-    ms = (time.perf_counter() - t0) * 1e3
-    stats = flow.statistics(
-        reference=reference, region=region, noise_floor=noise_floor, camera=camera
-    )
-    hist = flow.histogram(
-        bins=bins, reference=reference, region=region, noise_floor=stats.noise_floor
-    )
-    out = stats.to_dict()
-    vx, vy = motion.velocity(
-        stats.mean_dx, stats.mean_dy if y_axis == "down" else -stats.mean_dy, dt=flow.dt
-    )
-    out.update(
-        vx=float(vx),
-        vy=float(vy),
-        y_axis=y_axis,
-        method=flow.method,
-        ms=ms,
-        width=flow.shape[1],
-        height=flow.shape[0],
-        dt=flow.dt,
-        roi=None if region is None else region.to_dict(),
-        histogram={
-            "centers_deg": [float(c) for c in hist.centers],
-            "fractions": [float(f) for f in hist.fractions],
-            "weights": hist.weights,
-        },
-    )
+    flow, stats, hist = result.flow, result.stats, result.histogram
+    out = result.to_dict(y_axis=y_axis)  # type: ignore[arg-type]
     if expect is not None:
         out["expected"] = expectation(stats.dominant_direction, expect)
     return out, flow, stats, hist
