@@ -1,7 +1,7 @@
 """flowdir's web app: ``flowdir serve`` → the calculator page and the JSON API.
 
->>> from flowdir.web import create_app   # doctest: +SKIP
->>> app = create_app(data_dir="/tmp/flowdir-data")   # doctest: +SKIP
+``create_app(data_dir=...)`` builds the FastAPI application; ``flowdir serve`` runs
+it with uvicorn on http://127.0.0.1:8000.
 """
 
 from .app import create_app
