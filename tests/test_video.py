@@ -367,7 +367,7 @@ def test_ctrl_c_keeps_what_was_computed(tmp_path):
             "--fps",
             "30",
             "--method",
-            "accurate",
+            "balanced",
             "--out",
             str(out),
             "--json",
@@ -379,7 +379,7 @@ def test_ctrl_c_keeps_what_was_computed(tmp_path):
     deadline = time.time() + 60
     while time.time() < deadline and not list(tmp_path.glob(".rows.csv.*")):
         time.sleep(0.1)
-    time.sleep(1.5)
+    time.sleep(2.5)  # some pairs are done by then (balanced: ~30 ms a pair here)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
