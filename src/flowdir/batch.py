@@ -525,8 +525,9 @@ def _chunk_task(
     options.update(start=start, end=end)
     t0 = time.perf_counter()
     try:
+        # one pair at a time: the cluster runs one such process per core
         res = analyze_video(
-            job.path, keep_rows=True, progress=progress, m_per_px=m_per_px, **options
+            job.path, keep_rows=True, progress=progress, m_per_px=m_per_px, workers=1, **options
         )
     except FlowdirError as exc:
         return {"k": k, "error": str(exc)}
