@@ -69,8 +69,12 @@ print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
 def measure(clip: Path, method: str, out: Path) -> tuple[float, float]:
     """Seconds and peak RSS (MB) of one ``flowdir video`` process."""
     t = time.perf_counter()
-    p = subprocess.run([sys.executable, "-c", WRAP, str(clip), "--method", method, "--out",
-                        str(out)], check=True, capture_output=True, text=True)
+    p = subprocess.run(
+        [sys.executable, "-c", WRAP, str(clip), "--method", method, "--out", str(out)],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     return time.perf_counter() - t, int(p.stdout.strip()) / 1024  # ru_maxrss is in kB
 
 
@@ -78,8 +82,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--method", default="fast")
-    ap.add_argument("--workdir", type=Path,
-                    default=Path(tempfile.gettempdir()) / "flowdir-bench")
+    ap.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "flowdir-bench")
     args = ap.parse_args()
     args.workdir.mkdir(parents=True, exist_ok=True)
     short = args.workdir / "1080p-10s.mp4"

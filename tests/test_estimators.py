@@ -340,13 +340,18 @@ def test_pipeline_rejects_an_unknown_estimator() -> None:
         pipeline(a, a, estimator="raft")
 
 
-@pytest.mark.parametrize("shape", [(48, 64), (64, 80), (96, 128), (200, 260)])
-def test_fast_holds_on_small_frames(shape: tuple[int, int]) -> None:
-    # tuned on 584×388 frames, it must not break on a small crop (a shallow pyramid)
+@pytest.mark.parametrize("shape", [(32, 48), (48, 64), (64, 80), (96, 128), (200, 260)])
+@pytest.mark.parametrize("shift", [(5.0, 3.0), (0.3, -0.7)])
+@pytest.mark.parametrize("preset", ["fast", "balanced", "accurate"])
+def test_presets_hold_on_small_frames(
+    preset: str, shape: tuple[int, int], shift: tuple[float, float]
+) -> None:
+    # tuned on 584×388 frames, they must not break on a small crop (a shallow pyramid:
+    # broken read 1.5 to 4.8 px off; fast's half resolution alone costs ≈ 0.05 px)
     a = evaluate.texture(shape, seed=2)
-    b = evaluate.fourier_shift(a, 5.0, 3.0)
-    f = estimate(a, b, method="fast")
-    assert float(np.median(np.hypot(f.dx - 5.0, f.dy - 3.0))) < 0.05
+    b = evaluate.fourier_shift(a, *shift)
+    f = estimate(a, b, method=preset)
+    assert float(np.median(np.hypot(f.dx - shift[0], f.dy - shift[1]))) < 0.1
 
 
 @pytest.mark.parametrize("method", ["dis-ultrafast", "dis-fast", "dis-medium", "fast"])

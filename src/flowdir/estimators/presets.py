@@ -66,9 +66,9 @@ def pipeline(
     median : mapping, optional
         ``radius`` and ``sigma`` of a final :func:`~flowdir.estimators.refine.weighted_median`.
     small : mapping, optional
-        ``{"below": px, "dis": {...}}``: DIS keywords that replace ``dis`` for frames
-        whose longer side is below ``below`` px, where DIS's pyramid is too shallow
-        for few descent steps to converge.
+        ``{"below": px, stage: value, ...}``: stages (any of the keywords above) that
+        replace these for frames whose longer side is below ``below`` px, where the
+        pyramid is too shallow for settings tuned on larger frames.
 
     Returns
     -------
@@ -76,7 +76,8 @@ def pipeline(
         (dx, dy) in px; dy down.
     """
     if small is not None and max(frame0.shape[:2]) < small["below"]:
-        dis = {**(dis or {}), **small["dis"]}
+        stages = {k: v for k, v in small.items() if k != "below"}
+        return pipeline(frame0, frame1, **{**_PLAIN, **stages})
     solve = _estimator(estimator, dis)
     flow = (
         refine.upsampled(solve, frame0, frame1, upscale)
@@ -88,6 +89,11 @@ def pipeline(
     if median is not None:
         flow = refine.weighted_median(frame0, flow, **median)
     return flow
+
+
+# What ``small`` starts from: a bare DIS, so an override names only what it uses.
+_PLAIN: dict[str, Any] = {"estimator": "dis", "dis": None, "upscale": 1.0,
+                          "refine_scale": None, "refinement": None, "median": None}  # fmt: skip
 
 
 def _refine_at(
@@ -119,16 +125,21 @@ class Preset:
         return pipeline(frame0, frame1, **config)
 
 
+# Settings tuned on 584×388 frames fail where the pyramid is shallow (longer side
+# < 128 px): fast read a 1.5 px shift of a 64×80 frame as 1.43 px, balanced missed a
+# (5, 3) px shift of a 48×64 frame by 4.5 px and accurate (DeepFlow, whose coarsest
+# level is fixed at 25 px) by 4.8 px. Such frames cost little whatever is run on them,
+# so every preset solves them with DIS medium at full resolution (≤ 10 ms at 127×127):
+# median error ≤ 0.02 px on shifts from 0.3 to 6 px of 32×48 to 96×127 textures.
+_SMALL: dict[str, Any] = {"below": 128, "dis": {"preset": "medium", "finest_scale": 0}}
+
 # Chosen by bench/tune_presets.py (see bench/results/ and the module docstring). Numbers:
 # mean EPE on the 8 Middlebury pairs; time as a multiple of the raw baseline, same run.
 PRESETS: dict[str, Preset] = {
     # 0.619 px at ≈1.3× raw DIS fast (the budget's edge): DIS fast's patches solved at half
     # resolution, one gradient step per propagation pass and no variational refinement
     # (at half resolution it costs more than it gains). Target 0.60 px not reached.
-    # Half resolution and one step fail where the pyramid is shallow (longer side
-    # < 128 px: a 1.5 px shift of a 64×80 frame read 1.43 px, a (5, 3) px shift 1.6 px
-    # off); such small frames are solved at full resolution with 4 steps (< 1 ms), exact
-    # to 0.001 px on those cases.
+    # Small frames: see _SMALL.
     "fast": Preset(
         "DIS at half resolution, one descent step, no refinement",
         {
@@ -139,7 +150,7 @@ PRESETS: dict[str, Preset] = {
                 "descent_iterations": 2,
                 "refine_iterations": 0,
             },
-            "small": {"below": 128, "dis": {"finest_scale": 0, "descent_iterations": 4}},
+            "small": _SMALL,
         },
     ),
     # 0.442 px at ≈1.1–1.3× raw DIS medium: DIS at full resolution with small sparse
@@ -159,6 +170,7 @@ PRESETS: dict[str, Preset] = {
             },
             "refine_scale": 0.5,
             "refinement": {"iterations": 1},
+            "small": _SMALL,
         },
     ),
     # 0.255 px at ≈2.1× raw DeepFlow (≈1.8 s at the README's speed): DeepFlow on frames
@@ -172,6 +184,7 @@ PRESETS: dict[str, Preset] = {
             "estimator": "deepflow",
             "upscale": 1.35,
             "median": {"radius": 9, "sigma": 10.0, "threshold": 0.5},
+            "small": _SMALL,
         },
     ),
 }
