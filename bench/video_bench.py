@@ -42,11 +42,12 @@ from flowdir.video import analyze_video
 
 FPS = 30
 SHAPE = (480, 640)
+RADIUS = 130.0
 CLIPS = {
-    # name: (object velocity, background pan, has background)
-    "texture": ((3.2, -1.7), (0.0, 0.0), False),
-    "object": ((2.5, 1.5), (0.0, 0.0), True),
-    "pan": ((3.0, -1.0), (-4.0, 0.0), True),
+    # name: (object velocity, background pan, has background, disc centre in frame 0)
+    "texture": ((3.2, -1.7), (0.0, 0.0), False, (200.0, 260.0)),
+    "object": ((2.5, 1.5), (0.0, 0.0), True, (135.0, 135.0)),
+    "pan": ((3.0, -1.0), (-4.0, 0.0), True, (135.0, 345.0)),
 }
 
 BARE = """
@@ -79,11 +80,13 @@ print(json.dumps(out))
 
 
 def make_clip(path: Path, name: str, frames: int) -> Path:
-    vel, pan, bg = CLIPS[name]
+    vel, pan, bg, center = CLIPS[name]
     fg = Texture.random(11, mean=140.0)
     back = Texture.random(12, mean=110.0) if bg else None
-    scene = Scene(SHAPE, fg, back, vel, pan, radius=130.0, center=(200.0, 260.0))
-    tb = Fraction(1, 1000)
+    scene = Scene(SHAPE, fg, back, vel, pan, radius=RADIUS, center=center)
+    # Exact timestamps (k/30 s): with ms ones, dt alternates 33/34 ms and the speeds
+    # in px/s are "wrong" by ±1.5% against a truth computed at 30 fps.
+    tb = Fraction(1, FPS)
     with av.open(str(path), "w") as c:
         s = c.add_stream("libx264", rate=FPS)
         s.width, s.height, s.pix_fmt = SHAPE[1], SHAPE[0], "yuv420p"
@@ -92,7 +95,7 @@ def make_clip(path: Path, name: str, frames: int) -> Path:
         for k in range(frames):
             g = np.clip(np.round(scene.frame(k)), 0, 255).astype(np.uint8)
             f = av.VideoFrame.from_ndarray(np.dstack([g, g, g]), format="rgb24")
-            f.pts, f.time_base = round(k * 1000 / FPS), tb
+            f.pts, f.time_base = k, tb
             for p in s.encode(f):
                 c.mux(p)
         for p in s.encode():
@@ -102,7 +105,7 @@ def make_clip(path: Path, name: str, frames: int) -> Path:
 
 def truth(name: str) -> dict[str, tuple[float, float]]:
     """True (direction°, speed px/s) of what each clip's numbers should report."""
-    vel, pan, _ = CLIPS[name]
+    vel, pan, _, _ = CLIPS[name]
 
     def ds(v):
         return (float(motion.direction(*v)), math.hypot(*v) * FPS)
@@ -113,11 +116,25 @@ def truth(name: str) -> dict[str, tuple[float, float]]:
     return {"frame": ds(vel)}
 
 
+def in_view(name: str, k: int) -> bool:
+    """Whether the disc is wholly inside frames k and k + 1 (else the truth is different:
+    a disc leaving the frame, then no moving object at all)."""
+    vel, _, bg, (cx, cy) = CLIPS[name]
+    if not bg:
+        return True
+    h, w = SHAPE
+    for j in (k, k + 1):
+        x, y = cx + j * vel[0], cy + j * vel[1]
+        if not (RADIUS <= x <= w - 1 - RADIUS and RADIUS <= y <= h - 1 - RADIUS):
+            return False
+    return True
+
+
 def accuracy(clips: dict[str, Path], method: str) -> list[tuple]:
     rows = []
     for name, path in clips.items():
         res = analyze_video(path, method=method, camera="affine")
-        frame = [r for r in res.rows if r["scope"] == "frame"]
+        frame = [r for r in res.rows if r["scope"] == "frame" and in_view(name, r["frame"])]
         for what, (tdir, tspeed) in truth(name).items():
             if what == "frame":
                 d = [r["direction_deg"] for r in frame]
@@ -134,6 +151,7 @@ def accuracy(clips: dict[str, Path], method: str) -> list[tuple]:
                 (
                     name,
                     what,
+                    len(frame),
                     tdir,
                     tspeed,
                     statistics.median(derr),
@@ -185,16 +203,18 @@ def main() -> None:
         clips[name] = path
     pairs = args.frames - 1
 
-    print(f"\n## accuracy, method {args.method}, {SHAPE[1]}×{SHAPE[0]}, {pairs} pairs per clip\n")
     print(
-        "| clip | what | true dir ° | true px/s | median dir err ° | max dir err ° "
+        f"\n## accuracy, method {args.method}, {SHAPE[1]}×{SHAPE[0]}, pairs with the disc in view\n"
+    )
+    print(
+        "| clip | what | pairs | true dir ° | true px/s | median dir err ° | max dir err ° "
         "| median speed err % | max speed err % |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in accuracy(clips, args.method):
         print(
-            f"| {r[0]} | {r[1]} | {r[2]:.2f} | {r[3]:.1f} | {r[4]:.3f} | {r[5]:.3f} | "
-            f"{r[6]:.3f} | {r[7]:.3f} |"
+            f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.2f} | {r[4]:.1f} | {r[5]:.3f} | {r[6]:.3f} | "
+            f"{r[7]:.3f} | {r[8]:.3f} |"
         )
 
     clip = str(clips["texture"])
