@@ -38,10 +38,14 @@ chromium:
 test: dev chromium
 	$(BIN)/python -m pytest -q
 
+# About 20 minutes; bench/video_memory.py (a 10-minute 1080p clip, another 20) runs apart.
 bench: dev
 	$(BIN)/python bench/motion_bench.py
+	$(BIN)/python bench/accuracy.py
+	$(BIN)/python bench/video_bench.py
 	$(BIN)/python bench/web_load.py
 	$(BIN)/python bench/web_video_bench.py
+	$(BIN)/python bench/batch_bench.py
 
 lint: dev
 	$(BIN)/ruff check src tests bench scripts

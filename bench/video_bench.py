@@ -12,7 +12,9 @@ Then, in one run:
 
 1. accuracy of ``flowdir video --method fast`` (direction error °, speed error %);
 2. throughput of ``flowdir video --method fast --out rows.csv`` end to end against a bare
-   loop (PyAV decode → gray → OpenCV DIS ultrafast), interleaved, whole processes;
+   loop (PyAV decode → gray → OpenCV DIS ultrafast), interleaved, whole processes; and of
+   ``--method dis-ultrafast``, the bare loop's own estimator, to tell what the pipeline
+   adds from what the preset costs;
 3. motionflow (pip package, its CLI, default Farneback, in its own venv because it
    needs opencv-python-headless, which conflicts with our opencv-contrib): its frames/s
    and the direction and speed of its flow (its library's estimator on the same pairs).
@@ -218,33 +220,33 @@ def main() -> None:
         )
 
     clip = str(clips["texture"])
-    ours = [
-        sys.executable,
-        "-m",
-        "flowdir",
-        "video",
-        clip,
-        "--method",
-        args.method,
-        "--out",
-        str(work / "rows.csv"),
-        "--quiet",
-    ]
-    bare = [sys.executable, "-c", BARE, clip]
-    t_ours, t_bare = [], []
-    timed(bare)  # warm the page cache and imports
+
+    def ours_cmd(method: str) -> list[str]:
+        out = str(work / "rows.csv")
+        return [sys.executable, "-m", "flowdir", "video", clip, "--method", method,
+                "--out", out, "--quiet"]  # fmt: skip
+
+    # The same estimator as the bare loop, to show what the pipeline adds or costs apart
+    # from the preset's own price (the fast preset's DIS costs about 3× ultrafast's).
+    cmds = {
+        "bare loop (PyAV + gray + DIS ultrafast)": [sys.executable, "-c", BARE, clip],
+        f"flowdir video --method {args.method} --out rows.csv": ours_cmd(args.method),
+        "flowdir video --method dis-ultrafast --out rows.csv": ours_cmd("dis-ultrafast"),
+    }
+    times: dict[str, list[float]] = {k: [] for k in cmds}
+    for cmd in cmds.values():
+        timed(cmd)  # warm the page cache and imports
     for _ in range(args.repeats):
-        t_bare.append(timed(bare))
-        t_ours.append(timed(ours))
-    mb, mo = statistics.median(t_bare), statistics.median(t_ours)
+        for k, cmd in cmds.items():
+            times[k].append(timed(cmd))
+    med = {k: statistics.median(v) for k, v in times.items()}
+    mb = next(iter(med.values()))
+    mo = med[f"flowdir video --method {args.method} --out rows.csv"]
     print(f"\n## throughput, whole processes, median of {args.repeats} interleaved runs\n")
     print("| command | s | pairs/s | ratio to bare loop |")
     print("|---|---|---|---|")
-    print(f"| bare loop (PyAV + gray + DIS ultrafast) | {mb:.2f} | {pairs / mb:.1f} | 1.00 |")
-    print(
-        f"| flowdir video --method {args.method} --out rows.csv | {mo:.2f} | {pairs / mo:.1f} "
-        f"| {mb / mo:.2f} |"
-    )
+    for k, t in med.items():
+        print(f"| {k} | {t:.2f} | {pairs / t:.1f} | {mb / t:.2f} |")
 
     if args.no_motionflow:
         return

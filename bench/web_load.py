@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import importlib.util
 import os
 import random
@@ -114,6 +115,9 @@ async def run_phase(
     https = [httpx.AsyncClient(base_url=url, limits=limits, timeout=10) for _ in range(clients)]
     try:
         await asyncio.gather(*(h.get("/api/v1/info") for h in https))  # connect
+        # A full GC pass over the generator's own heap would show as server latency.
+        gc.collect()
+        gc.freeze()
         stop_at = time.perf_counter() + duration
         t0 = time.perf_counter()
         await asyncio.gather(*(client(i, h) for i, h in enumerate(https)))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import gc
 import json
 import math
 import sys
@@ -974,6 +975,10 @@ def serve(
     if port:
         shown = f"[{host}]" if ":" in host else host
         click.echo(f"flowdir: open http://{shown}:{port} in a browser (Ctrl-C stops)", err=True)
+    # The ~70,000 objects of the imports live as long as the server: out of the cyclic
+    # GC's reach, its full collections stop pausing every request in flight for ~20 ms.
+    gc.collect()
+    gc.freeze()
     uvicorn.run(
         app, host=host, port=port, log_level=log_level, access_log=access_log, loop=loop, http=http
     )
