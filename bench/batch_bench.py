@@ -9,8 +9,11 @@ used`` is the workers' CPU time over the wall time: below the worker count, the
 cores were busy with something else (other processes on the machine); ``frames/CPU-s``
 equal across worker counts means parallel runs add no overhead.
 
-    .venv/bin/python bench/batch_bench.py                  # 8 clips, 3 s, 320×240
-    .venv/bin/python bench/batch_bench.py --size 640x480 --repeat 3
+    .venv/bin/python bench/batch_bench.py                  # 8 clips, 6 s, 640×480, fast
+    .venv/bin/python bench/batch_bench.py --size 320x240 --seconds 3 --method dis-fast
+
+Tiny tasks measure Dask's per-task cost more than the work: the second line (0.5 s
+tasks) gave 1.40× where the first gives 1.62× on the same machine.
 """
 
 from __future__ import annotations
@@ -68,10 +71,10 @@ def _worker_cpu(cluster: LocalCluster) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", type=int, default=8)
-    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--fps", type=int, default=25)
-    ap.add_argument("--size", default="320x240", help="WxH")
-    ap.add_argument("--method", default="dis-fast")
+    ap.add_argument("--size", default="640x480", help="WxH")
+    ap.add_argument("--method", default="fast", help="default: flowdir batch's own default")
     ap.add_argument("--workers", default="1,2", help="comma-separated worker counts")
     ap.add_argument("--repeat", type=int, default=2, help="timed runs per worker count")
     ap.add_argument("--chunk-seconds", type=float, default=None)
