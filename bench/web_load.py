@@ -55,8 +55,9 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def start_server(extra: list[str]) -> tuple[subprocess.Popen, str]:
-    data = tempfile.mkdtemp(prefix="flowdir-bench-")
+def start_server(extra: list[str], data: str | None = None) -> tuple[subprocess.Popen, str]:
+    """`flowdir serve` on a free loopback port (a fresh data directory by default)."""
+    data = data or tempfile.mkdtemp(prefix="flowdir-bench-")
     cmd = [sys.executable, "-m", "flowdir", "serve", "--port", "0", "--data-dir", data,
            "--no-access-log", "--log-level", "info", *extra]  # fmt: skip
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)

@@ -26,7 +26,6 @@ import argparse
 import importlib.util
 import json
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -34,6 +33,7 @@ import time
 from pathlib import Path
 
 import httpx
+from web_load import start_server  # bench/ is on the path when run as a script
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,21 +45,6 @@ def make_clip(path: Path, size: tuple[int, int], seconds: float) -> dict:
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod.write(path, size=size, seconds=seconds)
-
-
-def start_server(data: str) -> tuple[subprocess.Popen, str]:
-    cmd = [sys.executable, "-m", "flowdir", "serve", "--port", "0", "--data-dir", data,
-           "--no-access-log", "--log-level", "info"]  # fmt: skip
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
-    deadline = time.monotonic() + 60
-    for line in proc.stderr:
-        m = re.search(r"running on (http://127\.0\.0\.1:\d+)", line)
-        if m:
-            return proc, m.group(1)
-        if time.monotonic() > deadline:
-            break
-    proc.kill()
-    raise SystemExit("flowdir serve did not start")
 
 
 def run_cli(clip: Path, method: str) -> dict:
@@ -118,7 +103,7 @@ def main() -> None:
     truth = make_clip(clip, (w, h), args.seconds)
     print(f"clip: {w}×{h} px, {truth['frames']} frames at {truth['fps']} fps "
           f"({clip.stat().st_size / 1024:.0f} KiB); method {args.method}")  # fmt: skip
-    proc, url = start_server(str(tmp / "data"))
+    proc, url = start_server([], str(tmp / "data"))
     runs: dict[str, list[dict]] = {"CLI (flowdir video)": [], "job (POST /api/v1/jobs → done)": []}
     try:
         with httpx.Client(base_url=url, timeout=600) as http:

@@ -334,38 +334,11 @@ def tvl1(
     C. Zach, T. Pock, H. Bischof, "A Duality Based Approach for Realtime TV-L1
     Optical Flow", DAGM 2007.
     """
-    key = (
-        "tvl1",
-        tau,
-        lambda_,
-        theta,
-        scales,
-        warps,
-        epsilon,
-        inner_iterations,
-        outer_iterations,
-        scale_step,
-        gamma,
-        median_filtering,
-    )
+    args = (tau, lambda_, theta, scales, warps, epsilon, inner_iterations,
+            outer_iterations, scale_step, gamma, median_filtering)  # fmt: skip
     obj = call_opencv(
         "tvl1",
-        lambda: cached(
-            key,
-            lambda: cv2.optflow.DualTVL1OpticalFlow_create(
-                tau,
-                lambda_,
-                theta,
-                scales,
-                warps,
-                epsilon,
-                inner_iterations,
-                outer_iterations,
-                scale_step,
-                gamma,
-                median_filtering,
-            ),
-        ),
+        lambda: cached(("tvl1", *args), lambda: cv2.optflow.DualTVL1OpticalFlow_create(*args)),
     )
     return _flow(call_opencv("tvl1", lambda: obj.calc(frame0, frame1, None)))
 
