@@ -352,6 +352,9 @@ FINAL_CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
             **_dis(**_F1, patch_stride=5, descent_iterations=2), **_HALF},
         "half-res, stride 5, 2 refinement steps in DIS": _dis(
             **{**_F1, "refine_iterations": 2}, patch_stride=5, descent_iterations=2),
+        # Last: a Gaussian pre-filter, the anti-alias filter a half-resolution solve lacks.
+        **{f"half-res, stride 4, 1 descent step, pre-filter σ {s}": {
+            "presmooth": s, **_dis(**_F1, descent_iterations=2)} for s in (0.6, 0.8, 1.0)},
     },
     "balanced": {
         "full-res, refine 2 in DIS": _dis(**_M0, refine_iterations=2),
@@ -363,6 +366,11 @@ FINAL_CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
             **_dis(**_M0, refine_iterations=0), **_HALF},
         "full-res, patch 6, refine 1 in DIS + half-res": {
             **_dis(**_M0, patch_size=6, refine_iterations=1), **_HALF},
+        # The pre-filter that helps fast: here its mean gain is Urban3's alone (worse on
+        # 5 or 6 of the 8 sequences and on the synthetic suite), so balanced goes without.
+        **{f"full-res, patch 6, + half-res refinement, pre-filter σ {s}": {
+            "presmooth": s, **_dis(**_M0, patch_size=6, refine_iterations=0), **_HALF}
+            for s in (0.8, 1.0)},
     },
     "accurate": {
         f"DeepFlow ×{up}" + ("" if med is None else ", median r9 > 0.5 px"): {

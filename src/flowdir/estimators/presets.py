@@ -1,10 +1,10 @@
 """The presets ``fast``, ``balanced`` and ``accurate``: measured points on the speed/accuracy front.
 
-Each preset is one configuration of :func:`pipeline`: an estimator (DIS with tuned
-knobs, or DeepFlow on enlarged frames), then optional variational refinement and an
-image-guided weighted median. The
-configurations were chosen by ``bench/tune_presets.py`` on the 8 Middlebury training
-pairs (all together, checked leave-one-sequence-out and on the synthetic suite).
+Each preset is one configuration of :func:`pipeline`: an optional Gaussian pre-filter,
+an estimator (DIS with tuned knobs, or DeepFlow on enlarged frames), then optional
+variational refinement and an image-guided weighted median. The configurations were
+chosen by ``bench/tune_presets.py`` on the 8 Middlebury training pairs (all together,
+checked leave-one-sequence-out and on the synthetic suite).
 Mean normalisation of DIS patches stays on although Middlebury does not need it:
 under an illumination ramp (``tune_presets.py check``) turning it off costs 8 px.
 """
@@ -40,6 +40,7 @@ def pipeline(
     frame0: NDArray[np.uint8],
     frame1: NDArray[np.uint8],
     *,
+    presmooth: float | None = None,
     estimator: str = "dis",
     dis: Mapping[str, Any] | None = None,
     upscale: float = 1.0,
@@ -53,6 +54,9 @@ def pipeline(
     Parameters
     ----------
     frame0, frame1 : ndarray of uint8, shape (H, W)
+    presmooth : float, optional
+        σ (px) of a Gaussian filter applied to both frames before every other stage:
+        an anti-alias filter for an estimator that works at reduced resolution.
     estimator : {"dis", "deepflow"}
         The first estimate.
     dis : mapping, optional
@@ -78,6 +82,8 @@ def pipeline(
     if small is not None and max(frame0.shape[:2]) < small["below"]:
         stages = {k: v for k, v in small.items() if k != "below"}
         return pipeline(frame0, frame1, **{**_PLAIN, **stages})
+    if presmooth:
+        frame0, frame1 = (cv2.GaussianBlur(f, (0, 0), presmooth) for f in (frame0, frame1))
     solve = _estimator(estimator, dis)
     flow = (
         refine.upsampled(solve, frame0, frame1, upscale)
@@ -92,7 +98,7 @@ def pipeline(
 
 
 # What ``small`` starts from: a bare DIS, so an override names only what it uses.
-_PLAIN: dict[str, Any] = {"estimator": "dis", "dis": None, "upscale": 1.0,
+_PLAIN: dict[str, Any] = {"presmooth": None, "estimator": "dis", "dis": None, "upscale": 1.0,
                           "refine_scale": None, "refinement": None, "median": None}  # fmt: skip
 
 
@@ -136,13 +142,18 @@ _SMALL: dict[str, Any] = {"below": 128, "dis": {"preset": "medium", "finest_scal
 # Chosen by bench/tune_presets.py (see bench/results/ and the module docstring). Numbers:
 # mean EPE on the 8 Middlebury pairs; time as a multiple of the raw baseline, same run.
 PRESETS: dict[str, Preset] = {
-    # 0.619 px at ≈1.3× raw DIS fast (the budget's edge): DIS fast's patches solved at half
-    # resolution, one gradient step per propagation pass and no variational refinement
-    # (at half resolution it costs more than it gains). Target 0.60 px not reached.
+    # 0.528 px at ≈1.2× raw DIS fast: DIS fast's patches solved at half resolution, one
+    # gradient step per propagation pass, no variational refinement (at half resolution it
+    # costs more than it gains), on frames first smoothed by a Gaussian of σ 0.8 px: the
+    # anti-alias filter a half-resolution solve lacks. Without it 0.619 px; with it better
+    # on 6 of the 8 sequences (Hydrangea and RubberWhale lose 0.02 and 0.01 px), most on
+    # Urban3's repetitive facade (1.68 → 1.08 px), and no worse on the synthetic suite.
+    # σ 0.6 / 0.8 / 1.0 gave 0.572 / 0.528 / 0.522 px; 0.8 is the plateau's near end.
     # Small frames: see _SMALL.
     "fast": Preset(
-        "DIS at half resolution, one descent step, no refinement",
+        "Gaussian pre-filter (σ 0.8 px), DIS at half resolution, one descent step",
         {
+            "presmooth": 0.8,
             "estimator": "dis",
             "dis": {
                 "preset": "fast",
@@ -155,7 +166,9 @@ PRESETS: dict[str, Preset] = {
     ),
     # 0.442 px at ≈1.1–1.3× raw DIS medium: DIS at full resolution with small sparse
     # patches and short descents, then one variational refinement step at half
-    # resolution. Target 0.40 px not reached (Urban3's repetitive facade defeats DIS).
+    # resolution. Target 0.40 px not reached (Urban3's repetitive facade defeats DIS). The
+    # pre-filter that helps fast gives 0.379 px (σ 1) here, but by Urban3 alone: it is
+    # worse on 7 of the 8 sequences (up to +39%) and on the synthetic suite, so not used.
     "balanced": Preset(
         "DIS at full resolution, small sparse patches, refined at half resolution",
         {
