@@ -352,9 +352,11 @@ FINAL_CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
             **_dis(**_F1, patch_stride=5, descent_iterations=2), **_HALF},
         "half-res, stride 5, 2 refinement steps in DIS": _dis(
             **{**_F1, "refine_iterations": 2}, patch_stride=5, descent_iterations=2),
-        # Last: a Gaussian pre-filter, the anti-alias filter a half-resolution solve lacks.
-        **{f"half-res, stride 4, 1 descent step, pre-filter σ {s}": {
-            "presmooth": s, **_dis(**_F1, descent_iterations=2)} for s in (0.6, 0.8, 1.0)},
+        # Last: half-resolution copies by cv2.pyrDown, whose Gaussian is the anti-alias
+        # filter DIS's own half-resolution level (a box filter) lacks. A Gaussian before
+        # DIS's level (σ 0.6 / 0.8 / 1.0 px) gave 0.572 / 0.528 / 0.522 px, at more cost.
+        "pyrDown half-res copy, stride 4, 1 descent step": {
+            "half_resolution": True, **_dis(**{**_F1, "finest_scale": 0}, descent_iterations=2)},
     },
     "balanced": {
         "full-res, refine 2 in DIS": _dis(**_M0, refine_iterations=2),
@@ -366,11 +368,10 @@ FINAL_CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
             **_dis(**_M0, refine_iterations=0), **_HALF},
         "full-res, patch 6, refine 1 in DIS + half-res": {
             **_dis(**_M0, patch_size=6, refine_iterations=1), **_HALF},
-        # The pre-filter that helps fast: here its mean gain is Urban3's alone (worse on
-        # 5 or 6 of the 8 sequences and on the synthetic suite), so balanced goes without.
-        **{f"full-res, patch 6, + half-res refinement, pre-filter σ {s}": {
-            "presmooth": s, **_dis(**_M0, patch_size=6, refine_iterations=0), **_HALF}
-            for s in (0.8, 1.0)},
+        # A Gaussian pre-filter (σ 0.8 / 1.0 px) before this one gave 0.404 / 0.379 px, by
+        # Urban3 alone: worse on 7 of the 8 sequences (up to +39%) and on the synthetic
+        # suite, so balanced goes without; the half-resolution copies fast uses lose detail
+        # here (0.48-0.52 px with full-resolution refinement after them).
     },
     "accurate": {
         f"DeepFlow ×{up}" + ("" if med is None else ", median r9 > 0.5 px"): {

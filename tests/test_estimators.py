@@ -332,17 +332,19 @@ def test_weighted_median_removes_an_outlier_and_keeps_an_edge() -> None:
     assert abs(kept[10, 5, 0] - ramp[10, 4, 0]) < 0.5
 
 
-@pytest.mark.parametrize("sigma", [0.8, 2.0])
-def test_presmooth_does_not_bias_a_subpixel_shift(sigma: float) -> None:
-    # a symmetric filter moves both frames' content nowhere: the shift must survive it
+@pytest.mark.parametrize("shift", [(1.3, -0.6), (2.0, 0.0), (4.0, -3.0)])
+def test_half_resolution_returns_full_resolution_px(shift: tuple[float, float]) -> None:
+    # the flow comes back on the full grid with its vectors in full-frame px; what is
+    # left is DIS's sub-pixel error, doubled (≈ 0.05 px on this texture)
     from flowdir.estimators.presets import pipeline
 
     a = evaluate.texture((240, 320), seed=4)
-    b = evaluate.fourier_shift(a, 1.3, -0.6)
+    b = evaluate.fourier_shift(a, *shift)
     a, b = (np.clip(np.rint(x), 0, 255).astype(np.uint8) for x in (a, b))
-    f = pipeline(a, b, presmooth=sigma, dis={"preset": "medium", "finest_scale": 0})
-    err = np.hypot(f[..., 0] - 1.3, f[..., 1] + 0.6)[16:-16, 16:-16]
-    assert float(np.median(err)) < 0.03
+    f = pipeline(a, b, half_resolution=True, dis={"preset": "medium", "finest_scale": 0})
+    assert f.shape == (240, 320, 2)
+    err = np.hypot(f[..., 0] - shift[0], f[..., 1] - shift[1])[16:-16, 16:-16]
+    assert float(np.median(err)) < 0.1
 
 
 def test_pipeline_rejects_an_unknown_estimator() -> None:

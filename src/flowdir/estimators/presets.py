@@ -1,8 +1,8 @@
 """The presets ``fast``, ``balanced`` and ``accurate``: measured points on the speed/accuracy front.
 
-Each preset is one configuration of :func:`pipeline`: an optional Gaussian pre-filter,
-an estimator (DIS with tuned knobs, or DeepFlow on enlarged frames), then optional
-variational refinement and an image-guided weighted median. The configurations were
+Each preset is one configuration of :func:`pipeline`: an estimator (DIS with tuned
+knobs on the frames, or on half-resolution copies, or DeepFlow on enlarged frames), then
+optional variational refinement and an image-guided weighted median. The configurations were
 chosen by ``bench/tune_presets.py`` on the 8 Middlebury training pairs (all together,
 checked leave-one-sequence-out and on the synthetic suite).
 Mean normalisation of DIS patches stays on although Middlebury does not need it:
@@ -40,7 +40,7 @@ def pipeline(
     frame0: NDArray[np.uint8],
     frame1: NDArray[np.uint8],
     *,
-    presmooth: float | None = None,
+    half_resolution: bool = False,
     estimator: str = "dis",
     dis: Mapping[str, Any] | None = None,
     upscale: float = 1.0,
@@ -54,9 +54,9 @@ def pipeline(
     Parameters
     ----------
     frame0, frame1 : ndarray of uint8, shape (H, W)
-    presmooth : float, optional
-        σ (px) of a Gaussian filter applied to both frames before every other stage:
-        an anti-alias filter for an estimator that works at reduced resolution.
+    half_resolution : bool
+        Run the estimator on half-resolution copies of the frames
+        (:func:`~flowdir.estimators.refine.halved`).
     estimator : {"dis", "deepflow"}
         The first estimate.
     dis : mapping, optional
@@ -82,14 +82,13 @@ def pipeline(
     if small is not None and max(frame0.shape[:2]) < small["below"]:
         stages = {k: v for k, v in small.items() if k != "below"}
         return pipeline(frame0, frame1, **{**_PLAIN, **stages})
-    if presmooth:
-        frame0, frame1 = (cv2.GaussianBlur(f, (0, 0), presmooth) for f in (frame0, frame1))
     solve = _estimator(estimator, dis)
-    flow = (
-        refine.upsampled(solve, frame0, frame1, upscale)
-        if upscale != 1.0
-        else solve(frame0, frame1)
-    )
+    if half_resolution:
+        flow = refine.halved(solve, frame0, frame1)
+    elif upscale != 1.0:
+        flow = refine.upsampled(solve, frame0, frame1, upscale)
+    else:
+        flow = solve(frame0, frame1)
     if refine_scale is not None:
         flow = _refine_at(frame0, frame1, flow, refine_scale, refinement or {})
     if median is not None:
@@ -98,7 +97,7 @@ def pipeline(
 
 
 # What ``small`` starts from: a bare DIS, so an override names only what it uses.
-_PLAIN: dict[str, Any] = {"presmooth": None, "estimator": "dis", "dis": None, "upscale": 1.0,
+_PLAIN: dict[str, Any] = {"half_resolution": False, "estimator": "dis", "dis": None, "upscale": 1.0,
                           "refine_scale": None, "refinement": None, "median": None}  # fmt: skip
 
 
@@ -142,22 +141,23 @@ _SMALL: dict[str, Any] = {"below": 128, "dis": {"preset": "medium", "finest_scal
 # Chosen by bench/tune_presets.py (see bench/results/ and the module docstring). Numbers:
 # mean EPE on the 8 Middlebury pairs; time as a multiple of the raw baseline, same run.
 PRESETS: dict[str, Preset] = {
-    # 0.528 px at ≈1.2× raw DIS fast: DIS fast's patches solved at half resolution, one
-    # gradient step per propagation pass, no variational refinement (at half resolution it
-    # costs more than it gains), on frames first smoothed by a Gaussian of σ 0.8 px: the
-    # anti-alias filter a half-resolution solve lacks. Without it 0.619 px; with it better
-    # on 6 of the 8 sequences (Hydrangea and RubberWhale lose 0.02 and 0.01 px), most on
-    # Urban3's repetitive facade (1.68 → 1.08 px), and no worse on the synthetic suite.
-    # σ 0.6 / 0.8 / 1.0 gave 0.572 / 0.528 / 0.522 px; 0.8 is the plateau's near end.
+    # 0.518 px at ≈1.2× raw DIS fast: DIS fast's patches, one gradient step per propagation
+    # pass and no variational refinement (at half resolution it costs more than it gains),
+    # solved on half-resolution copies made by cv2.pyrDown. DIS's own half-resolution
+    # level (finest_scale=1) box-filters the frames and gave 0.619 px: the Gaussian is the
+    # anti-alias filter that was missing. Better on 6 of the 8 sequences (Hydrangea and
+    # RubberWhale lose 0.02 and 0.01 px), most on Urban3's repetitive facade (1.68 → 1.00
+    # px), the same on the synthetic suite; and 0.7 ms cheaper per 640×480 pair than a
+    # Gaussian (σ 0.8 px) before DIS's own half-resolution level (0.528 px).
     # Small frames: see _SMALL.
     "fast": Preset(
-        "Gaussian pre-filter (σ 0.8 px), DIS at half resolution, one descent step",
+        "DIS on a Gaussian half-resolution copy, one descent step, no refinement",
         {
-            "presmooth": 0.8,
+            "half_resolution": True,
             "estimator": "dis",
             "dis": {
                 "preset": "fast",
-                "finest_scale": 1,
+                "finest_scale": 0,
                 "descent_iterations": 2,
                 "refine_iterations": 0,
             },

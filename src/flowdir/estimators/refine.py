@@ -51,6 +51,22 @@ def upsampled(solver: Solver, frame0: NDArray, frame1: NDArray, scale: float) ->
     return flow
 
 
+def halved(solver: Solver, frame0: NDArray, frame1: NDArray) -> Flow:
+    """``solver`` run on half-resolution copies of the frames, its flow brought back.
+
+    The copies come from :func:`cv2.pyrDown` (a 5-tap Gaussian, then every second
+    pixel): the low-pass a plain decimation lacks, without which fine texture aliases
+    into false matches. The flow is resized bilinearly and its vectors scaled to px of
+    the full frames.
+    """
+    h, w = frame0.shape[:2]
+    small = solver(cv2.pyrDown(frame0), cv2.pyrDown(frame1))
+    flow = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+    flow[..., 0] *= w / small.shape[1]
+    flow[..., 1] *= h / small.shape[0]
+    return flow
+
+
 def weighted_median(
     frame: NDArray[np.uint8],
     flow: Flow,
