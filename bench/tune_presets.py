@@ -370,8 +370,11 @@ FINAL_CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
             **_dis(**_M0, patch_size=6, refine_iterations=1), **_HALF},
         # A Gaussian pre-filter (σ 0.8 / 1.0 px) before this one gave 0.404 / 0.379 px, by
         # Urban3 alone: worse on 7 of the 8 sequences (up to +39%) and on the synthetic
-        # suite, so balanced goes without; the half-resolution copies fast uses lose detail
-        # here (0.48-0.52 px with full-resolution refinement after them).
+        # suite. Last: fast's anti-aliased half-resolution flow as the start of DIS on the
+        # full-resolution level alone (coarse levels from a Gaussian, not a box, pyramid).
+        "fast, then DIS on level 0 from it, patch 6, + half-res refinement": {
+            "initial": {k: v for k, v in presets.PRESETS["fast"].config.items() if k != "small"},
+            **_dis(**_M0, patch_size=6, refine_iterations=0, coarsest_scale=0), **_HALF},
     },
     "accurate": {
         f"DeepFlow ×{up}" + ("" if med is None else ", median r9 > 0.5 px"): {

@@ -347,6 +347,36 @@ def test_half_resolution_returns_full_resolution_px(shift: tuple[float, float]) 
     assert float(np.median(err)) < 0.1
 
 
+def test_dis_from_an_initial_flow() -> None:
+    # a good first estimate given to DIS's finest level alone is kept and refined; the
+    # caller's array is not written to; later calls without one are as if it never was
+    from flowdir.estimators.opencv import dis
+
+    a = evaluate.texture((240, 320), seed=6)
+    b = evaluate.fourier_shift(a, 6.0, -4.0)
+    a, b = (np.clip(np.rint(x), 0, 255).astype(np.uint8) for x in (a, b))
+    guess = np.zeros((240, 320, 2), np.float32)
+    guess[..., 0], guess[..., 1] = 5.5, -3.5
+    kept = guess.copy()
+    f = dis(a, b, preset="medium", coarsest_scale=0, initial=guess)
+    assert np.array_equal(guess, kept)
+    err = np.hypot(f[..., 0] - 6.0, f[..., 1] + 4.0)[16:-16, 16:-16]
+    assert float(np.median(err)) < 0.1  # from the guess's 0.71 px
+    cold = dis(a, b, preset="fast")
+    again = dis(a, b, preset="fast")
+    assert np.array_equal(cold, again)
+    with pytest.raises(FlowdirError, match="initial flow must have shape"):
+        dis(a, b, preset="fast", initial=guess[:10])
+
+
+def test_pipeline_initial_needs_dis() -> None:
+    from flowdir.estimators.presets import pipeline
+
+    a = evaluate.texture((64, 64), seed=1).astype(np.uint8)
+    with pytest.raises(FlowdirError, match="deepflow takes no initial flow"):
+        pipeline(a, a, initial={}, estimator="deepflow")
+
+
 def test_pipeline_rejects_an_unknown_estimator() -> None:
     from flowdir.estimators.presets import pipeline
 

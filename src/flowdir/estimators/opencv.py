@@ -130,6 +130,7 @@ def dis(
     refine_delta: float | None = None,
     mean_normalization: bool | None = None,
     spatial_propagation: bool | None = None,
+    initial: Flow | None = None,
 ) -> Flow:
     """Dense Inverse Search flow (Kroeger et al. 2016), OpenCV's ``DISOpticalFlow``.
 
@@ -160,6 +161,10 @@ def dis(
         Subtract patch means (robust to illumination changes).
     spatial_propagation : bool
         Propagate good patch matches to neighbours.
+    initial : ndarray of float32, shape (H, W, 2), optional
+        A first estimate of the flow (px): every patch also tries it and keeps it where
+        it matches better. With ``coarsest_scale=0`` DIS works from it on the finest
+        level alone.
 
     Returns
     -------
@@ -213,10 +218,20 @@ def dis(
         return obj
 
     # One instance per frame size: the finest scale it settles on depends on the size.
-    key = ("dis", preset, set_knobs, frame0.shape[:2])
+    # Seeded calls get instances of their own: DIS keeps the last initial flow it was
+    # given and would go on trying it in later calls without one.
+    key = ("dis", preset, set_knobs, frame0.shape[:2], initial is not None)
     obj = call_opencv("dis", lambda: cached(key, make))
-    # Never pass an output array: DIS would take it as the initial flow.
-    return _flow(call_opencv("dis", lambda: obj.calc(frame0, frame1, None)))
+    if initial is None:
+        # Never pass an output array: DIS would take it as the initial flow.
+        return _flow(call_opencv("dis", lambda: obj.calc(frame0, frame1, None)))
+    if np.shape(initial) != (*frame0.shape[:2], 2):
+        raise FlowdirError(
+            f"dis: initial flow must have shape {(*frame0.shape[:2], 2)}; got {np.shape(initial)}"
+        )
+    # DIS writes its result into the array it reads the estimate from: give it a copy.
+    guess = np.array(initial, dtype=np.float32, order="C", copy=True)
+    return _flow(call_opencv("dis", lambda: obj.calc(frame0, frame1, guess)))
 
 
 # --- Farnebäck --------------------------------------------------------------------

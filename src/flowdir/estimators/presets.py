@@ -28,11 +28,13 @@ __all__ = ["PRESETS", "Preset", "pipeline"]
 Flow = NDArray[np.float32]
 
 
-def _estimator(name: str, dis: Mapping[str, Any] | None) -> refine.Solver:
+def _estimator(name: str, dis: Mapping[str, Any] | None, guess: Flow | None) -> refine.Solver:
     if name == "dis":
-        return functools.partial(opencv.dis, **(dis or {}))
-    if name == "deepflow":
+        return functools.partial(opencv.dis, **(dis or {}), initial=guess)
+    if name == "deepflow" and guess is None:
         return opencv.deepflow
+    if name == "deepflow":
+        raise FlowdirError("pipeline: deepflow takes no initial flow; use estimator='dis'")
     raise FlowdirError(f"pipeline estimator={name!r} is not allowed; choose one of: dis, deepflow")
 
 
@@ -40,6 +42,7 @@ def pipeline(
     frame0: NDArray[np.uint8],
     frame1: NDArray[np.uint8],
     *,
+    initial: Mapping[str, Any] | None = None,
     half_resolution: bool = False,
     estimator: str = "dis",
     dis: Mapping[str, Any] | None = None,
@@ -54,6 +57,9 @@ def pipeline(
     Parameters
     ----------
     frame0, frame1 : ndarray of uint8, shape (H, W)
+    initial : mapping, optional
+        Stages of a first :func:`pipeline` run whose flow the DIS estimator starts from
+        (its ``initial``): coarse-to-fine across two configurations.
     half_resolution : bool
         Run the estimator on half-resolution copies of the frames
         (:func:`~flowdir.estimators.refine.halved`).
@@ -82,7 +88,8 @@ def pipeline(
     if small is not None and max(frame0.shape[:2]) < small["below"]:
         stages = {k: v for k, v in small.items() if k != "below"}
         return pipeline(frame0, frame1, **{**_PLAIN, **stages})
-    solve = _estimator(estimator, dis)
+    guess = None if initial is None else pipeline(frame0, frame1, **{**_PLAIN, **initial})
+    solve = _estimator(estimator, dis, guess)
     if half_resolution:
         flow = refine.halved(solve, frame0, frame1)
     elif upscale != 1.0:
@@ -96,9 +103,17 @@ def pipeline(
     return flow
 
 
-# What ``small`` starts from: a bare DIS, so an override names only what it uses.
-_PLAIN: dict[str, Any] = {"half_resolution": False, "estimator": "dis", "dis": None, "upscale": 1.0,
-                          "refine_scale": None, "refinement": None, "median": None}  # fmt: skip
+# What ``small`` and ``initial`` start from: a bare DIS, so they name only what they use.
+_PLAIN: dict[str, Any] = {
+    "initial": None,
+    "half_resolution": False,
+    "estimator": "dis",
+    "dis": None,
+    "upscale": 1.0,
+    "refine_scale": None,
+    "refinement": None,
+    "median": None,
+}
 
 
 def _refine_at(
@@ -138,44 +153,47 @@ class Preset:
 # median error ≤ 0.02 px on shifts from 0.3 to 6 px of 32×48 to 96×127 textures.
 _SMALL: dict[str, Any] = {"below": 128, "dis": {"preset": "medium", "finest_scale": 0}}
 
+# 0.518 px at ≈1.2× raw DIS fast: DIS fast's patches, one gradient step per propagation
+# pass and no variational refinement (at half resolution it costs more than it gains),
+# solved on half-resolution copies made by cv2.pyrDown. DIS's own half-resolution
+# level (finest_scale=1) box-filters the frames and gave 0.619 px: the Gaussian is the
+# anti-alias filter that was missing. Better on 6 of the 8 sequences (Hydrangea and
+# RubberWhale lose 0.02 and 0.01 px), most on Urban3's repetitive facade (1.68 → 1.00
+# px), the same on the synthetic suite; and 0.7 ms cheaper per 640×480 pair than a
+# Gaussian (σ 0.8 px) before DIS's own half-resolution level (0.528 px).
+# Small frames: see _SMALL.
+_FAST: dict[str, Any] = {
+    "half_resolution": True,
+    "estimator": "dis",
+    "dis": {"preset": "fast", "finest_scale": 0, "descent_iterations": 2, "refine_iterations": 0},
+    "small": _SMALL,
+}
+
 # Chosen by bench/tune_presets.py (see bench/results/ and the module docstring). Numbers:
 # mean EPE on the 8 Middlebury pairs; time as a multiple of the raw baseline, same run.
 PRESETS: dict[str, Preset] = {
-    # 0.518 px at ≈1.2× raw DIS fast: DIS fast's patches, one gradient step per propagation
-    # pass and no variational refinement (at half resolution it costs more than it gains),
-    # solved on half-resolution copies made by cv2.pyrDown. DIS's own half-resolution
-    # level (finest_scale=1) box-filters the frames and gave 0.619 px: the Gaussian is the
-    # anti-alias filter that was missing. Better on 6 of the 8 sequences (Hydrangea and
-    # RubberWhale lose 0.02 and 0.01 px), most on Urban3's repetitive facade (1.68 → 1.00
-    # px), the same on the synthetic suite; and 0.7 ms cheaper per 640×480 pair than a
-    # Gaussian (σ 0.8 px) before DIS's own half-resolution level (0.528 px).
-    # Small frames: see _SMALL.
     "fast": Preset(
         "DIS on a Gaussian half-resolution copy, one descent step, no refinement",
-        {
-            "half_resolution": True,
-            "estimator": "dis",
-            "dis": {
-                "preset": "fast",
-                "finest_scale": 0,
-                "descent_iterations": 2,
-                "refine_iterations": 0,
-            },
-            "small": _SMALL,
-        },
+        _FAST,
     ),
-    # 0.442 px at ≈1.1–1.3× raw DIS medium: DIS at full resolution with small sparse
-    # patches and short descents, then one variational refinement step at half
-    # resolution. Target 0.40 px not reached (Urban3's repetitive facade defeats DIS). The
-    # pre-filter that helps fast gives 0.379 px (σ 1) here, but by Urban3 alone: it is
-    # worse on 7 of the 8 sequences (up to +39%) and on the synthetic suite, so not used.
+    # 0.375 px at ≈1.4× raw DIS medium: fast's flow, then DIS on the full-resolution level
+    # alone (coarsest_scale=0) starting from it, with small sparse patches and short
+    # descents, then one variational refinement step at half resolution. The coarse levels
+    # come from fast's anti-aliased half-resolution copy instead of DIS's box-filtered
+    # pyramid. Against the previous balanced (DIS's own pyramid, 0.442 px): Urban3's
+    # repetitive facade 1.51 → 0.94 px, Urban2 +0.024 px, Venus +0.007, Dimetrodon +0.004,
+    # the rest within 0.002; under an illumination ramp 0.393 vs 0.467 px; the synthetic
+    # suite 0.046 vs 0.044 px. Seeding a full DIS pyramid instead left Urban3 at 1.49 px;
+    # a Gaussian pre-filter of the frames reached 0.379 px but lost on 7 of 8 sequences.
     "balanced": Preset(
-        "DIS at full resolution, small sparse patches, refined at half resolution",
+        "fast, then DIS on the full-resolution level from there, refined at half resolution",
         {
+            "initial": {k: v for k, v in _FAST.items() if k != "small"},
             "estimator": "dis",
             "dis": {
                 "preset": "medium",
                 "finest_scale": 0,
+                "coarsest_scale": 0,
                 "patch_size": 6,
                 "patch_stride": 4,
                 "descent_iterations": 3,
