@@ -149,7 +149,7 @@ def test_chunks_stitch_to_one_pass(cluster, clips, tmp_path, extra):
 def test_broken_files_fail_alone(cluster, clips, tmp_path):
     bad = tmp_path / "bad"
     bad.mkdir()
-    (bad / "junk.mp4").write_bytes(os.urandom(4000))
+    (bad / "junk.mp4").write_bytes(np.random.default_rng(2).bytes(4000))
     (bad / "empty.mov").write_bytes(b"")
     full = constant_motion_clip(bad / "full.mkv", n=40)
     data = full.read_bytes()
@@ -386,7 +386,7 @@ def test_cli_errors_are_one_line(clips, tmp_path, args, words):
 
 def test_cli_summary_and_exit_codes(cluster, clips, tmp_path):
     junk = tmp_path / "junk.mp4"
-    junk.write_bytes(os.urandom(3000))
+    junk.write_bytes(np.random.default_rng(1).bytes(3000))  # the same junk every run
     out = tmp_path / "ds"
     args = ["--out", out, "--scheduler", cluster, "--method", "dis-ultrafast", "--expect", "0±45"]
     p = run_cli(clips["right"], clips["rev"], *args)
@@ -397,7 +397,8 @@ def test_cli_summary_and_exit_codes(cluster, clips, tmp_path):
     assert "1 alert" in lines[1]
     p = run_cli(clips["right"], clips["rev"], junk, *args)
     assert p.returncode == 1, p.stderr
-    assert "2 already done, 1 failed" in p.stdout and "junk.mp4: not a video" in p.stdout
+    assert "2 already done, 1 failed" in p.stdout, p.stdout
+    assert "junk.mp4: not a video" in p.stdout, p.stdout
 
 
 def test_cli_default_local_cluster(clips, tmp_path):

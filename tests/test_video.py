@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import re
 import signal
 import subprocess
@@ -212,7 +211,7 @@ def test_missing_empty_and_garbage_files(tmp_path):
     (tmp_path / "empty.mp4").write_bytes(b"")
     with pytest.raises(FlowdirError, match="empty"):
         video.open_source(tmp_path / "empty.mp4")
-    (tmp_path / "junk.mp4").write_bytes(os.urandom(5000))
+    (tmp_path / "junk.mp4").write_bytes(np.random.default_rng(4).bytes(5000))
     with pytest.raises(FlowdirError, match=r"junk\.mp4: not a video"):
         video.open_source(tmp_path / "junk.mp4")
     (tmp_path / "notes.txt").write_text("hello")

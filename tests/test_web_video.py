@@ -196,7 +196,9 @@ def test_bad_options_are_refused_before_a_job_exists(client, options, field):
 
 
 def test_not_a_video(client, tmp_path):
-    junk = b"\x00\x00\x00\x18ftypmp42" + os.urandom(4000)  # starts like an MP4, is not one
+    junk = b"\x00\x00\x00\x18ftypmp42" + np.random.default_rng(3).bytes(
+        4000
+    )  # starts like an MP4, is not one
     r = client.post("/api/v1/uploads", files={"file": ("junk.mp4", junk)})
     assert r.status_code == 422 and r.json()["field"] == "file"
     assert "junk.mp4" in r.json()["message"] and "not a video" in r.json()["message"]
