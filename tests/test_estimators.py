@@ -377,6 +377,20 @@ def test_pipeline_initial_needs_dis() -> None:
         pipeline(a, a, initial={}, estimator="deepflow")
 
 
+@pytest.mark.parametrize(
+    ("preset", "shift"),
+    [("fast", (16.0, -6.0)), ("fast", (24.0, 10.0)), ("balanced", (16.0, -6.0)),
+     ("balanced", (24.0, 10.0)), ("accurate", (32.0, 0.0))],
+)  # fmt: skip
+def test_presets_find_large_shifts(preset: str, shift: tuple[float, float]) -> None:
+    # the reach the README states (the balanced before the current one lost 16 px)
+    a = evaluate.texture((480, 640), seed=8)
+    b = evaluate.fourier_shift(a, *shift)
+    f = estimate(a, b, method=preset)
+    err = np.hypot(f.dx - shift[0], f.dy - shift[1])[40:-40, 60:-60]
+    assert float(np.median(err)) < 0.05
+
+
 def test_pipeline_rejects_an_unknown_estimator() -> None:
     from flowdir.estimators.presets import pipeline
 
