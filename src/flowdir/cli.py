@@ -8,6 +8,7 @@ import json
 import math
 import sys
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import click
@@ -556,15 +557,15 @@ def _save_pictures(
     first = read_frame("frame0", frame0)
     if first.ndim == 3:  # OpenCV reads BGR; the pictures are RGB
         first = first[..., 2::-1]
-    paths = [
-        viz.save_png(f"{prefix}_color.png", viz.flow_with_legend(flow, reference=reference)),
-        viz.save_png(
-            f"{prefix}_arrows.png",
-            viz.arrows(first, flow, noise_floor=stats.noise_floor, reference=reference),
-        ),
-    ]
-    viz.rose(hist, stats=stats, path=f"{prefix}_rose.png")
-    return [str(p) for p in paths] + [f"{prefix}_rose.png"]
+    paths = []
+    for name, data in viz.pair_pictures(first, flow, stats, hist, reference).items():
+        path = Path(f"{prefix}_{name}.png")
+        try:
+            path.write_bytes(data)
+        except OSError as exc:
+            raise FlowdirError(f"--save-vis: cannot write {path} ({exc.strerror})") from None
+        paths.append(str(path))
+    return paths
 
 
 def _print_pair(r: dict[str, Any]) -> None:

@@ -6,7 +6,9 @@ comes from :mod:`flowdir.motion`; the pictures write the reference they use.
 
 from __future__ import annotations
 
+import io
 import math
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -19,17 +21,24 @@ from .field import FlowField, FlowStats
 from .motion import FlowdirError
 
 __all__ = [
+    "PYPLOT_LOCK",
     "annotate_frame",
     "arrows",
     "color_legend",
     "flow_to_color",
     "flow_with_legend",
+    "pair_pictures",
+    "png_bytes",
     "rose",
     "save_png",
     "timeline",
 ]
 
 RGB = NDArray[np.uint8]
+
+#: pyplot keeps global state: hold this while a figure is made and saved when other
+#: threads may draw too (the web server's).
+PYPLOT_LOCK = threading.Lock()
 
 
 def _color_wheel() -> NDArray[np.float64]:
@@ -369,6 +378,42 @@ def rose(
         fig.savefig(path, dpi=100)
         plt.close(fig)
     return fig
+
+
+def png_bytes(image: RGB) -> bytes:
+    """An RGB image as PNG bytes."""
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR))
+    if not ok:  # pragma: no cover - OpenCV encodes any uint8 RGB image
+        raise RuntimeError("could not encode a PNG")
+    return buf.tobytes()
+
+
+def pair_pictures(
+    first: RGB | NDArray[np.uint8],
+    flow: FlowField,
+    stats: FlowStats,
+    hist: circular.Histogram,
+    reference: str,
+) -> dict[str, bytes]:
+    """PNGs of a pair, by name: ``color`` (flow with its legend), ``arrows``
+    (over ``first``, RGB or gray), ``rose`` (the histogram, dominant direction marked)."""
+    out = {
+        "color": png_bytes(flow_with_legend(flow, reference=reference)),
+        "arrows": png_bytes(
+            arrows(first, flow, noise_floor=stats.noise_floor, reference=reference)
+        ),
+    }
+    with PYPLOT_LOCK:
+        import matplotlib.pyplot as plt
+
+        fig = rose(hist, stats=stats)
+        try:
+            buf = io.BytesIO()
+            fig.savefig(buf, format="png", dpi=100)
+        finally:
+            plt.close(fig)
+    out["rose"] = buf.getvalue()
+    return out
 
 
 def save_png(path: str | Path, image: RGB) -> Path:

@@ -21,9 +21,10 @@ from fastapi.responses import JSONResponse
 
 from .. import motion
 from ..motion import FlowdirError
+from ..viz import pair_pictures
 from .errors import ApiError
 from .options import OptionError, check_method, parse_expect, parse_regions
-from .pairs import analyse_pair, data_url, pictures
+from .pairs import analyse_pair, data_url
 
 __all__ = ["MAX_PIXELS", "router"]
 
@@ -73,7 +74,7 @@ def _compute(
     img0, img1 = _decode("frame0", *frame0), _decode("frame1", *frame1)
     answer, flow, stats, hist = analyse_pair(img0, img1, **kw)
     if with_pictures:
-        pngs = pictures(_rgb(img0), flow, stats, hist, kw["reference"])
+        pngs = pair_pictures(_rgb(img0), flow, stats, hist, kw["reference"])
         answer["pictures"] = {k: data_url(v) for k, v in pngs.items()}
     return answer
 

@@ -18,9 +18,9 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
 
 from ..motion import FlowdirError
+from ..viz import png_bytes
 from .errors import ApiError
 from .jobs import JobManager, Upload
-from .pairs import png
 
 __all__ = ["SAMPLE_ID", "SAMPLE_NAME", "probe", "router", "sample_path", "sample_truth"]
 
@@ -92,7 +92,7 @@ def first_frame_png(path: Path) -> bytes:
         frame = next(frames)
     finally:
         frames.close()  # type: ignore[attr-defined]
-    return png(frame.color)
+    return png_bytes(frame.color)
 
 
 def _manager(request: Request) -> JobManager:

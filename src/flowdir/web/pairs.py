@@ -1,30 +1,20 @@
 """Two frames → the JSON answer and pictures that ``flowdir pair`` gives, for the web.
 
 Used by ``POST /api/v1/flow`` and by video jobs (for the pictures of one pair).
-The numbers come from :func:`flowdir.estimators.estimate`,
-:meth:`flowdir.field.FlowField.statistics` and ``histogram``; the pictures from
-:mod:`flowdir.viz`.
+The numbers come from :func:`flowdir.pair.analyze_pair`; the pictures from
+:func:`flowdir.viz.pair_pictures`.
 """
 
 from __future__ import annotations
 
 import base64
-import io
-import threading
 from typing import Any
 
-import cv2
 import numpy as np
 
 from .. import motion
 
-__all__ = ["PICTURES", "analyse_pair", "data_url", "pictures", "png"]
-
-#: The pictures of a pair, by name: colour-coded flow with its legend, arrows, rose.
-PICTURES = ("color", "arrows", "rose")
-
-# pyplot keeps global state: one figure at a time across the server's threads.
-_PYPLOT = threading.Lock()
+__all__ = ["analyse_pair", "data_url", "expectation", "timeline_png"]
 
 
 def analyse_pair(
@@ -86,40 +76,8 @@ def expectation(direction: float, expect: Any) -> dict[str, Any]:
     }
 
 
-def png(rgb: np.ndarray) -> bytes:
-    """An RGB image as PNG bytes."""
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
-    if not ok:  # pragma: no cover - OpenCV encodes any uint8 RGB image
-        raise RuntimeError("could not encode a PNG")
-    return buf.tobytes()
-
-
 def data_url(data: bytes, media_type: str = "image/png") -> str:
     return f"data:{media_type};base64,{base64.b64encode(data).decode('ascii')}"
-
-
-def pictures(
-    first: np.ndarray, flow: Any, stats: Any, hist: Any, reference: str
-) -> dict[str, bytes]:
-    """PNGs of a pair: ``color`` (flow with its legend), ``arrows`` (over ``first``,
-    RGB or gray), ``rose`` (the direction histogram, dominant direction marked)."""
-    from .. import viz
-
-    out = {
-        "color": png(viz.flow_with_legend(flow, reference=reference)),
-        "arrows": png(viz.arrows(first, flow, noise_floor=stats.noise_floor, reference=reference)),
-    }
-    with _PYPLOT:
-        import matplotlib.pyplot as plt
-
-        fig = viz.rose(hist, stats=stats)
-        try:
-            buf = io.BytesIO()
-            fig.savefig(buf, format="png", dpi=100)
-        finally:
-            plt.close(fig)
-    out["rose"] = buf.getvalue()
-    return out
 
 
 def timeline_png(
@@ -128,5 +86,5 @@ def timeline_png(
     """:func:`flowdir.viz.timeline` as a PNG at ``path``, one figure at a time."""
     from .. import viz
 
-    with _PYPLOT:
+    with viz.PYPLOT_LOCK:
         viz.timeline(rows, events=events, path=path, **kw)

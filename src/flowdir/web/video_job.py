@@ -21,9 +21,10 @@ from pathlib import Path
 from typing import Any
 
 from .. import motion
+from ..viz import pair_pictures
 from .jobs import Job, JobResult, ProgressFn
 from .options import check_video_options, video_kwargs
-from .pairs import analyse_pair, pictures, timeline_png
+from .pairs import analyse_pair, timeline_png
 
 __all__ = ["analyze_video_runner", "chart_series", "deferred_files", "expected_pairs",
            "render_file"]  # fmt: skip
@@ -219,7 +220,7 @@ def _pictures(
         consistency=False,
         params=params,
     )
-    return pictures(f0.color, flow, stats, hist, kwargs["reference"])
+    return pair_pictures(f0.color, flow, stats, hist, kwargs["reference"])
 
 
 analyze_video_runner.check_options = check_video_options  # type: ignore[attr-defined]
