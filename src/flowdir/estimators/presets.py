@@ -31,11 +31,13 @@ Flow = NDArray[np.float32]
 def _estimator(name: str, dis: Mapping[str, Any] | None, guess: Flow | None) -> refine.Solver:
     if name == "dis":
         return functools.partial(opencv.dis, **(dis or {}), initial=guess)
-    if name == "deepflow" and guess is None:
-        return opencv.deepflow
-    if name == "deepflow":
+    if name != "deepflow":
+        raise FlowdirError(
+            f"pipeline estimator={name!r} is not allowed; choose one of: dis, deepflow"
+        )
+    if guess is not None:
         raise FlowdirError("pipeline: deepflow takes no initial flow; use estimator='dis'")
-    raise FlowdirError(f"pipeline estimator={name!r} is not allowed; choose one of: dis, deepflow")
+    return opencv.deepflow
 
 
 def pipeline(
@@ -85,10 +87,13 @@ def pipeline(
     ndarray of float32, shape (H, W, 2)
         (dx, dy) in px; dy down.
     """
+    # ``small`` and ``initial`` name whole configurations: what they leave out takes
+    # this function's defaults, not the caller's stages.
     if small is not None and max(frame0.shape[:2]) < small["below"]:
-        stages = {k: v for k, v in small.items() if k != "below"}
-        return pipeline(frame0, frame1, **{**_PLAIN, **stages})
-    guess = None if initial is None else pipeline(frame0, frame1, **{**_PLAIN, **initial})
+        return pipeline(frame0, frame1, **{k: v for k, v in small.items() if k != "below"})
+    if half_resolution and upscale != 1.0:
+        raise FlowdirError("pipeline: half_resolution and upscale exclude each other")
+    guess = None if initial is None else pipeline(frame0, frame1, **initial)
     solve = _estimator(estimator, dis, guess)
     if half_resolution:
         flow = refine.halved(solve, frame0, frame1)
@@ -101,19 +106,6 @@ def pipeline(
     if median is not None:
         flow = refine.weighted_median(frame0, flow, **median)
     return flow
-
-
-# What ``small`` and ``initial`` start from: a bare DIS, so they name only what they use.
-_PLAIN: dict[str, Any] = {
-    "initial": None,
-    "half_resolution": False,
-    "estimator": "dis",
-    "dis": None,
-    "upscale": 1.0,
-    "refine_scale": None,
-    "refinement": None,
-    "median": None,
-}
 
 
 def _refine_at(
