@@ -631,19 +631,6 @@ def _region_mask(region: Region, shape: tuple[int, int]) -> NDArray[np.bool_]:
     return m
 
 
-def _percentiles(a: NDArray, qs: tuple[float, ...]) -> tuple[float, ...]:
-    """Linear-interpolated percentiles (numpy's default method) from one partition."""
-    n = a.size
-    pos = [q / 100 * (n - 1) for q in qs]
-    lo = [int(math.floor(p)) for p in pos]
-    kth = sorted({k for i in lo for k in (i, min(i + 1, n - 1))})
-    part = np.partition(a, kth)
-    return tuple(
-        float(part[i]) + (p - i) * (float(part[min(i + 1, n - 1)]) - float(part[i]))
-        for p, i in zip(pos, lo, strict=True)
-    )
-
-
 def _stats(
     dx: NDArray[np.float32],
     dy: NDArray[np.float32],
@@ -665,7 +652,7 @@ def _stats(
     total = float(lm.sum(dtype=np.float64))
     mean = circular.from_sums(sx, sy, total, int(lm.size), reference=reference, units=units)
     if lm.size:
-        p10, p50, p90 = _percentiles(lm, (10, 50, 90))
+        p10, p50, p90 = (float(v) for v in np.percentile(lm, [10, 50, 90]))
         smean = total / lm.size
         if dt is not None:
             p10, p50, p90, smean = p10 / dt, p50 / dt, p90 / dt, smean / dt
