@@ -114,11 +114,9 @@ class FlowField:
         The field is in image axes; ``y_axis="up"`` only expresses ``vy`` with y
         pointing up. Directions are on-screen directions and do not change with it.
         """
-        y_axis = motion._choice("y_axis", y_axis, motion.Y_AXES)
-        dy = self.dy if y_axis == "down" else -self.dy
         return motion.compute(
             self.dx,
-            dy,
+            motion.from_image_y(self.dy, y_axis),
             dt=self.dt,
             reference=reference,
             y_axis=y_axis,

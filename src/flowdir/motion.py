@@ -42,6 +42,7 @@ __all__ = [
     "convert",
     "describe",
     "direction",
+    "from_image_y",
     "metres_per_pixel",
     "polar",
     "resolve_dt",
@@ -785,6 +786,11 @@ def metres_per_pixel(p0: tuple[float, float], p1: tuple[float, float], distance_
     if not (distance_m > 0 and math.isfinite(distance_m)):
         raise FlowdirError(f"calibration distance must be > 0 metres; got {distance_m!r}")
     return distance_m / px
+
+
+def from_image_y(dy: Any, y_axis: YAxis) -> Any:
+    """``dy`` measured in image axes (down on screen), expressed along ``y_axis``."""
+    return dy if _choice("y_axis", y_axis, Y_AXES) == "down" else -dy
 
 
 def unit_vector(

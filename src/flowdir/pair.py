@@ -34,8 +34,7 @@ class PairAnalysis:
         following ``y_axis`` (directions are on screen and do not change with it).
         """
         s = self.stats
-        dy = s.mean_dy if motion._choice("y_axis", y_axis, motion.Y_AXES) == "down" else -s.mean_dy
-        vx, vy = motion.velocity(s.mean_dx, dy, dt=self.flow.dt)
+        vx, vy = motion.velocity(s.mean_dx, motion.from_image_y(s.mean_dy, y_axis), dt=self.flow.dt)
         out = s.to_dict()
         out.update(
             vx=float(vx),
