@@ -377,10 +377,21 @@ FINAL_CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
             **_dis(**_M0, patch_size=6, refine_iterations=0, coarsest_scale=0), **_HALF},
     },
     "accurate": {
-        f"DeepFlow ×{up}" + ("" if med is None else ", median r9 > 0.5 px"): {
-            "estimator": "deepflow", "upscale": up, **({} if med is None else {"median": med})}
-        for up in (1.25, 1.35, 1.4, 1.5, 1.75)
-        for med in (None, {"radius": 9, "sigma": 10.0, "threshold": 0.5})
+        **{
+            f"DeepFlow ×{up}" + ("" if med is None else ", median r9 > 0.5 px"): {
+                "estimator": "deepflow", "upscale": up, **({} if med is None else {"median": med})}
+            for up in (1.25, 1.35, 1.4, 1.5, 1.75)
+            for med in (None, {"radius": 9, "sigma": 10.0, "threshold": 0.5})
+        },
+        # Last: pixels whose high-pass warping residual is above 2× its median do not
+        # vote in the median (a plateau: 1.5×–3× within 0.0005 px; plain intensities
+        # instead of high-pass ones broke under the lighting ramp).
+        **{
+            f"DeepFlow ×{up}, median r9 > 0.5 px of trusted pixels": {
+                "estimator": "deepflow", "upscale": up,
+                "median": {"radius": 9, "sigma": 10.0, "threshold": 0.5, "trust": 2.0}}
+            for up in (1.35, 1.4, 1.45)
+        },
     },
 }  # fmt: skip
 
@@ -398,6 +409,8 @@ def final(args: argparse.Namespace) -> None:
     print(f"{args.preset}: budget ×{budget:.2f} {baseline}\n")
     print(f"{'candidate':48s} {'EPE':>6s} {'lit':>6s} {'time':>7s}")
     for name, cfg in FINAL_CANDIDATES[args.preset].items():
+        if args.match not in name:
+            continue
         e = np.mean(score(cfg, pairs))
         e_lit = np.mean([
             evaluate.score(presets.pipeline(p.frame0, _as_uint8(p.frame1), **cfg), p.truth).epe
@@ -467,6 +480,7 @@ def main() -> None:
     fi.add_argument("preset", choices=list(TARGETS))
     fi.add_argument("--reps", type=int, default=3)
     fi.add_argument("--data", default=None)
+    fi.add_argument("--match", default="", help="only candidates whose name contains this")
     args = ap.parse_args()
     {"search": search, "report": report, "check": check, "final": final}[args.cmd](args)
 

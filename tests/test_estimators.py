@@ -332,6 +332,60 @@ def test_weighted_median_removes_an_outlier_and_keeps_an_edge() -> None:
     assert abs(kept[10, 5, 0] - ramp[10, 4, 0]) < 0.5
 
 
+def _integer_shift(shape: tuple[int, int], dx: int, dy: int) -> tuple[np.ndarray, np.ndarray]:
+    """A texture and the same texture moved by whole pixels (frame1(x + d) = frame0(x))."""
+    big = np.clip(np.rint(evaluate.texture((shape[0] + 20, shape[1] + 20), seed=8)), 0, 255)
+    big = big.astype(np.uint8)
+    a = big[10 : 10 + shape[0], 10 : 10 + shape[1]]
+    b = big[10 - dy : 10 - dy + shape[0], 10 - dx : 10 - dx + shape[1]]
+    return np.ascontiguousarray(a), np.ascontiguousarray(b)
+
+
+def test_residual_is_zero_for_the_true_flow_even_under_a_lighting_ramp() -> None:
+    from flowdir.estimators import refine
+
+    a, b = _integer_shift((80, 96), 3, -2)
+    true = np.dstack([np.full((80, 96), 3.0, np.float32), np.full((80, 96), -2.0, np.float32)])
+    inner = np.s_[16:-16, 16:-16]  # away from where the blurs see different borders
+    assert refine.residual(a, b, true)[inner].max() < 0.05
+    assert np.median(refine.residual(a, b, np.zeros_like(true))[inner]) > 2.0
+    # a linear additive ramp is all low-pass: the high-pass residual does not see it
+    ramp = (b + np.linspace(0, 40, 96)[None, :]).astype(np.float32)
+    assert refine.residual(a, ramp, true)[inner].max() < 0.05
+
+
+def test_trusted_median_ignores_vectors_the_frames_contradict() -> None:
+    from flowdir.estimators import refine
+
+    a, b = _integer_shift((60, 60), 2, 1)
+    flow = np.dstack([np.full((60, 60), 2.0, np.float32), np.full((60, 60), 1.0, np.float32)])
+    flow[25:32, 25:32] = (-4.0, 5.0)  # 49 wrong vectors: most of a 9×9 window
+    plain = refine.weighted_median(a, flow, radius=4, sigma=1000.0, threshold=0.5)
+    np.testing.assert_allclose(plain[28, 28], (-4.0, 5.0), atol=0.1)  # the majority wins
+    trusted = refine.weighted_median(
+        a, flow, radius=4, sigma=1000.0, threshold=0.5, frame1=b, trust=2.0
+    )
+    np.testing.assert_allclose(trusted[25:32, 25:32], np.broadcast_to((2.0, 1.0), (7, 7, 2)),
+                               atol=0.1)  # fmt: skip
+    # Over a still background (residual 0 there, and so its median), an object's right
+    # sub-pixel vectors (residual > 0 from rounding and resampling) keep their vote.
+    tex = evaluate.texture((60, 60), seed=8)
+    u8 = lambda x: np.clip(np.rint(x), 0, 255).astype(np.uint8)  # noqa: E731
+    still, moved = u8(tex), u8(evaluate.fourier_shift(tex, 2.5, 1.0))
+    after = still.copy()
+    after[15:45, 15:45] = moved[15:45, 15:45]
+    obj = np.zeros_like(flow)
+    obj[15:45, 15:45] = (2.5, 1.0)
+    obj[28:31, 28:31] = (-4.0, 5.0)
+    kept = refine.weighted_median(
+        still, obj, radius=4, sigma=1000.0, threshold=0.5, frame1=after, trust=2.0
+    )
+    np.testing.assert_allclose(kept[22:38, 22:38], np.broadcast_to((2.5, 1.0), (16, 16, 2)),
+                               atol=0.1)  # fmt: skip
+    with pytest.raises(FlowdirError, match="trust needs frame1"):
+        refine.weighted_median(a, flow, trust=2.0)
+
+
 @pytest.mark.parametrize("shift", [(1.3, -0.6), (2.0, 0.0), (4.0, -3.0)])
 def test_half_resolution_returns_full_resolution_px(shift: tuple[float, float]) -> None:
     # the flow comes back on the full grid with its vectors in full-frame px; what is

@@ -76,7 +76,8 @@ def pipeline(
     refinement : mapping, optional
         Keyword arguments of :func:`flowdir.estimators.refine.variational_refinement`.
     median : mapping, optional
-        ``radius`` and ``sigma`` of a final :func:`~flowdir.estimators.refine.weighted_median`.
+        Keyword arguments of a final :func:`~flowdir.estimators.refine.weighted_median`
+        (frame1 is passed for its ``trust``).
     small : mapping, optional
         ``{"below": px, stage: value, ...}``: stages (any of the keywords above) that
         replace these for frames whose longer side is below ``below`` px, where the
@@ -104,7 +105,7 @@ def pipeline(
     if refine_scale is not None:
         flow = _refine_at(frame0, frame1, flow, refine_scale, refinement or {})
     if median is not None:
-        flow = refine.weighted_median(frame0, flow, **median)
+        flow = refine.weighted_median(frame0, flow, frame1=frame1, **median)
     return flow
 
 
@@ -196,17 +197,21 @@ PRESETS: dict[str, Preset] = {
             "small": _SMALL,
         },
     ),
-    # 0.255 px at ≈2.1× raw DeepFlow (≈1.8 s at the README's speed): DeepFlow on frames
-    # enlarged 1.35× (a finer grid for thin structures and sub-pixel motion), then an
-    # image-guided weighted median that only replaces vectors it moves by more than
-    # 0.5 px (outliers). Target 0.25 px missed by 0.005 px: ×1.5 reaches 0.249 px but
-    # takes ≈2.3-2.5× DeepFlow, over the 2 s budget; ×1.75 gives 0.245 px at ≈3.3×.
+    # 0.248 px at ≈2.0× raw DeepFlow: DeepFlow on frames enlarged 1.35× (a finer grid for
+    # thin structures and sub-pixel motion), then an image-guided weighted median that
+    # only replaces vectors it moves by more than 0.5 px (outliers), and in which pixels
+    # the frames contradict (high-pass warping residual above 2× its median) do not
+    # vote. Without that last rule 0.255 px: it gains on 6 of the 8 sequences (most on
+    # Urban3, Urban2 and Grove3), Hydrangea loses 0.002 px; 1.5× to 3× the median were
+    # within 0.001 px of each other; under the lighting ramp 0.264 vs 0.271 px; the
+    # synthetic suite 0.025 px either way. ×1.45 reaches 0.244 px at ≈2.3×, at the edge
+    # of the 2 s budget.
     "accurate": Preset(
-        "DeepFlow on 1.35× enlarged frames + weighted-median outlier filter",
+        "DeepFlow on 1.35× enlarged frames + weighted-median outlier filter of trusted pixels",
         {
             "estimator": "deepflow",
             "upscale": 1.35,
-            "median": {"radius": 9, "sigma": 10.0, "threshold": 0.5},
+            "median": {"radius": 9, "sigma": 10.0, "threshold": 0.5, "trust": 2.0},
             "small": _SMALL,
         },
     ),

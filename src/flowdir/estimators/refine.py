@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from ..motion import FlowdirError
 from .opencv import Flow, cached, call_opencv
 
-__all__ = ["upsampled", "variational_refinement", "weighted_median"]
+__all__ = ["halved", "residual", "upsampled", "variational_refinement", "weighted_median"]
 
 Solver = Callable[[NDArray[np.uint8], NDArray[np.uint8]], Flow]
 
@@ -74,6 +74,8 @@ def weighted_median(
     radius: int = 7,
     sigma: float = 10.0,
     threshold: float | None = None,
+    frame1: NDArray[np.uint8] | None = None,
+    trust: float | None = None,
 ) -> Flow:
     """Each flow component replaced by its image-guided weighted median (Zhang et al. 2014).
 
@@ -84,13 +86,33 @@ def weighted_median(
     With ``threshold`` (px), a pixel takes the median only where it moves the vector
     by more than that: an outlier filter. OpenCV's median works on quantised values,
     which otherwise shows as error on smoothly varying flow (rotation, zoom).
+
+    With ``frame1`` and ``trust``, pixels whose warping residual (:func:`residual`) is
+    above ``trust`` times its median over the frame (and above 2 gray levels) do not
+    vote: occluded and mismatched vectors, the ones most likely wrong, no longer pull
+    their neighbours' medians.
     """
     if radius < 1:
         raise FlowdirError(f"weighted median radius must be ≥ 1 px; got {radius}")
+    mask = None
+    if trust is not None:
+        if frame1 is None:
+            raise FlowdirError("weighted median: trust needs frame1")
+        r = residual(frame, frame1, flow)
+        # 2 gray levels is about what 8-bit rounding and bilinear resampling leave on a
+        # right vector. Without this floor a still background (residual 0, the median
+        # too) made every moving pixel untrusted: 0.43 px EPE instead of 0.03 on the
+        # synthetic object over a still background.
+        limit = max(trust * float(np.median(r)), 2.0)
+        mask = (r <= limit).astype(np.uint8)
+    # The median visits every distinct gray level of its window at every pixel: a
+    # quarter of the levels (σ scaled alike) takes about 35% less time and moved the
+    # Middlebury EPE of the accurate preset by < 0.0002 px.
+    joint = frame >> 2
 
     def one(c: int) -> NDArray[np.float32]:
         return cv2.ximgproc.weightedMedianFilter(
-            frame, np.ascontiguousarray(flow[..., c]), radius, sigma=sigma
+            joint, np.ascontiguousarray(flow[..., c]), radius, sigma=sigma / 4, mask=mask
         )
 
     futures = [
@@ -101,6 +123,34 @@ def weighted_median(
         return out
     moved = np.hypot(out[..., 0] - flow[..., 0], out[..., 1] - flow[..., 1]) > threshold
     return np.where(moved[..., None], out, flow)
+
+
+def residual(
+    frame0: NDArray[np.uint8], frame1: NDArray[np.uint8], flow: Flow, *, sigma: float = 3.0
+) -> NDArray[np.float32]:
+    """|frame1(x + flow) − frame0(x)| of the frames' high-pass parts (gray levels).
+
+    The high pass (the frame minus its Gaussian blur of ``sigma`` px) removes the
+    smooth part of a lighting change, which would otherwise count as mismatch
+    everywhere: with plain intensities and a ramp of ×0.85…×1.2 across frame1, a
+    residual-masked median raised the accurate preset's Middlebury EPE from 0.27 to
+    0.73 px.
+    """
+
+    def high_pass(img: NDArray) -> NDArray[np.float32]:
+        f = np.asarray(img, np.float32)
+        return f - cv2.GaussianBlur(f, (0, 0), sigma)
+
+    h, w = frame0.shape[:2]
+    gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    warped = cv2.remap(
+        high_pass(frame1),
+        gx + flow[..., 0],
+        gy + flow[..., 1],
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    return np.abs(warped - high_pass(frame0))
 
 
 def variational_refinement(
