@@ -409,3 +409,12 @@ def test_replay_of_stitched_chunks_equals_one_pass(tmp_path):
         if a["direction_smoothed_deg"] is not None:
             assert a["direction_smoothed_deg"] == pytest.approx(b["direction_smoothed_deg"])
     assert events == whole.events
+
+
+def test_keep_freed_memory_takes_on_glibc() -> None:
+    import platform
+
+    from flowdir.video import keep_freed_memory
+
+    # mallopt answers 0 for a value out of its range: both settings must be accepted
+    assert keep_freed_memory() is (platform.libc_ver()[0] == "glibc")

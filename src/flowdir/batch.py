@@ -496,9 +496,10 @@ def _chunk_task(
     import cv2
     import pyarrow.parquet as pq
 
-    from .video import analyze_video
+    from .video import analyze_video, keep_freed_memory
 
     cv2.setNumThreads(1)  # one process per core: OpenCV's own threads would oversubscribe
+    keep_freed_memory()
     if _done(Path(out), job):
         return {"k": k, "done": True}
     path = Path(workdir) / f"chunk-{k:05d}.parquet"

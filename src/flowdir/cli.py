@@ -770,8 +770,9 @@ def video(
     \b
     Example:  flowdir video traffic.mp4 --expect 0±45 --out rows.csv --events alerts.csv
     """
-    from .video import analyze_video
+    from .video import analyze_video, keep_freed_memory
 
+    keep_freed_memory()
     m_per_px = _parse_m_per_px(m_per_px, calibrate)
     grid_rc = _parse_grid(grid)
     regions = _parse_rois(rois)
@@ -955,6 +956,7 @@ def serve(
     """
     import uvicorn
 
+    from .video import keep_freed_memory
     from .web import create_app
     from .web.jobs import StoreLocked
 
@@ -980,6 +982,7 @@ def serve(
     # GC's reach, its full collections stop pausing every request in flight for ~20 ms.
     gc.collect()
     gc.freeze()
+    keep_freed_memory()  # its video jobs run the same pipeline as `flowdir video`
     uvicorn.run(
         app, host=host, port=port, log_level=log_level, access_log=access_log, loop=loop, http=http
     )
