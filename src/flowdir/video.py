@@ -1025,7 +1025,8 @@ def keep_freed_memory() -> bool:
     thread-arena heaps), and the next pair page-faults it in again: on a 300-frame
     640×480 clip that was 0.5–0.8 s of system time out of 3.9 s. Fixing the mmap
     threshold at 32 MiB and the trim threshold at 256 MiB makes ``flowdir video`` ≈8%
-    faster for ≈3% more peak memory (``bench/video_bench.py``). It is process-wide,
+    faster (``bench/video_bench.py``) for 2–8% more peak memory (``bench/video_memory.py``:
+    313 vs 306 MB on 10 minutes of 1080p, 294 vs 272 MB on 10 s). It is process-wide,
     so the CLI and the batch workers call it; a program embedding flowdir may too.
     Returns False where the C library is not glibc.
     """
