@@ -384,6 +384,8 @@ def test_trusted_median_ignores_vectors_the_frames_contradict() -> None:
                                atol=0.1)  # fmt: skip
     with pytest.raises(FlowdirError, match="trust needs frame1"):
         refine.weighted_median(a, flow, trust=2.0)
+    with pytest.raises(FlowdirError, match="frame must be 8-bit gray"):
+        refine.weighted_median(a.astype(np.float32), flow)
 
 
 @pytest.mark.parametrize("shift", [(1.3, -0.6), (2.0, 0.0), (4.0, -3.0)])

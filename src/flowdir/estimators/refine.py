@@ -94,6 +94,10 @@ def weighted_median(
     """
     if radius < 1:
         raise FlowdirError(f"weighted median radius must be ≥ 1 px; got {radius}")
+    if frame.dtype != np.uint8 or frame.ndim != 2:
+        raise FlowdirError(
+            f"weighted median: frame must be 8-bit gray; got {frame.dtype} {frame.shape}"
+        )
     mask = None
     if trust is not None:
         if frame1 is None:
