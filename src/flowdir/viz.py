@@ -10,7 +10,7 @@ import io
 import math
 import threading
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import cv2
 import numpy as np
@@ -330,14 +330,14 @@ def rose(
     hist: circular.Histogram,
     *,
     stats: FlowStats | None = None,
-    path: str | Path | None = None,
+    path: str | Path | BinaryIO | None = None,
     title: str = "direction histogram",
 ) -> Any:
     """Polar histogram of directions drawn in its reference, dominant direction marked.
 
     The plot's 0° and turn follow the histogram's reference, so the picture shows
     directions as they appear on screen. Returns the matplotlib figure; with
-    ``path`` it is also saved as PNG.
+    ``path`` (a file name or a binary file) it is also saved as PNG and closed.
     """
     import matplotlib
 
@@ -375,8 +375,10 @@ def rose(
     )
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+        try:
+            fig.savefig(path, format="png", dpi=100)
+        finally:
+            plt.close(fig)
     return fig
 
 
@@ -403,15 +405,9 @@ def pair_pictures(
             arrows(first, flow, noise_floor=stats.noise_floor, reference=reference)
         ),
     }
+    buf = io.BytesIO()
     with PYPLOT_LOCK:
-        import matplotlib.pyplot as plt
-
-        fig = rose(hist, stats=stats)
-        try:
-            buf = io.BytesIO()
-            fig.savefig(buf, format="png", dpi=100)
-        finally:
-            plt.close(fig)
+        rose(hist, stats=stats, path=buf)
     out["rose"] = buf.getvalue()
     return out
 
@@ -419,9 +415,10 @@ def pair_pictures(
 def save_png(path: str | Path, image: RGB) -> Path:
     """Write an RGB image as PNG; the error names the file when it cannot be written."""
     p = Path(path)
-    ok = cv2.imwrite(str(p), cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise FlowdirError(f"{p}: cannot write the image (does the folder exist?)")
+    try:
+        p.write_bytes(png_bytes(image))
+    except OSError as exc:
+        raise FlowdirError(f"{p}: cannot write the image ({exc.strerror})") from None
     return p
 
 
@@ -500,6 +497,8 @@ def timeline(
         ax.grid(alpha=0.3)
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+        try:
+            fig.savefig(path, format="png", dpi=100)
+        finally:
+            plt.close(fig)
     return fig
