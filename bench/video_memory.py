@@ -1,6 +1,6 @@
 """Peak memory of ``flowdir video`` on a long 1080p clip (default: 10 minutes at 30 fps).
 
-The clip is made here: a smooth periodic texture (1920×1080) that moves (3, −2) px per
+The clip is made here: flowdir's periodic band-limited texture (1920×1080) that moves (3, −2) px per
 frame, H.264. It is written once into --workdir and reused. Then ``flowdir video CLIP
 --method fast --out rows.parquet --quiet`` runs as a child process, and its peak
 resident memory (``getrusage(RUSAGE_CHILDREN).ru_maxrss``) and time are printed with
@@ -23,24 +23,14 @@ from pathlib import Path
 import av
 import numpy as np
 
+from flowdir import evaluate
+
 W, H, FPS = 1920, 1080, 30
 
 
-def periodic_texture(seed: int = 0) -> np.ndarray:
-    """Smooth random texture that tiles (random phases on a low-pass spectrum)."""
-    rng = np.random.default_rng(seed)
-    fy = np.fft.fftfreq(H)[:, None]
-    fx = np.fft.rfftfreq(W)[None, :]
-    f = np.hypot(fx, fy)
-    amp = np.where(f > 0, 1.0 / np.maximum(f, 1e-3) ** 1.2, 0.0) * np.exp(-((f / 0.12) ** 2))
-    spec = amp * np.exp(2j * np.pi * rng.random(amp.shape))
-    img = np.fft.irfft2(spec, s=(H, W))
-    img = (img - img.mean()) / img.std() * 40 + 128
-    return np.clip(img, 0, 255).astype(np.uint8)
-
-
 def make_clip(path: Path, frames: int) -> None:
-    tex = periodic_texture()
+    # periodic, so np.roll moves it exactly
+    tex = np.clip(np.rint(evaluate.texture((H, W))), 0, 255).astype(np.uint8)
     tb = Fraction(1, FPS)
     with av.open(str(path), "w") as c:
         s = c.add_stream("libx264", rate=FPS)
