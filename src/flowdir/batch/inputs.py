@@ -1,0 +1,248 @@
+"""The inputs of a batch: files, folders, globs and manifest CSVs, and each video's id."""
+
+from __future__ import annotations
+
+import csv
+import glob as globlib
+import hashlib
+import math
+import os
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ..field import Region
+from ..motion import FlowdirError
+from ..video import IMAGE_EXTENSIONS, parse_expect
+
+#: Files a folder or glob contributes as videos (an explicitly named file may have any name).
+VIDEO_EXTENSIONS = (
+    ".mp4",
+    ".m4v",
+    ".mov",
+    ".mkv",
+    ".webm",
+    ".avi",
+    ".mpg",
+    ".mpeg",
+    ".ts",
+    ".mts",
+    ".m2ts",
+    ".wmv",
+    ".flv",
+    ".3gp",
+    ".ogv",
+    ".mxf",
+)
+
+#: Manifest CSV columns: ``path`` is required, the others are optional per-video
+#: options (an empty cell keeps the command line's value).
+MANIFEST_COLUMNS = {
+    "path": "video file, image folder or image glob; relative to the manifest's folder",
+    "fps": "frame rate of an image sequence, frames/s",
+    "start": "first pair at or after this time, s",
+    "end": "last pair before this time, s",
+    "roi": "regions `[NAME=]x,y,w,h` (or a polygon), several separated by `|`",
+    "expect": "expected direction `90±30` or `NAME:90±30`, several separated by `|`",
+    "m_per_px": "metres per pixel (adds m/s and km/h)",
+}
+
+
+def _hash(*parts: Any) -> str:
+    return hashlib.sha1(repr(parts).encode()).hexdigest()
+
+
+def _is_glob(text: str) -> bool:
+    return any(ch in text for ch in "*?[")
+
+
+def _images(pattern: str) -> list[str]:
+    if os.path.isdir(pattern):
+        names = [str(p) for p in Path(pattern).iterdir()]
+    else:
+        names = globlib.glob(pattern)
+    return sorted(n for n in names if Path(n).suffix.lower() in IMAGE_EXTENSIONS)
+
+
+def video_id(path: str | Path) -> str:
+    """A stable, unique, path-safe id for a video file or an image sequence.
+
+    ``<stem>-<12 hex digits>``: the name stem (for people) and a SHA-1 prefix of the
+    resolved absolute path, the size in bytes and the modification time in ns (of
+    each image, for an image folder or glob). The same unchanged file gets the same
+    id in every run, which is what lets a run resume; a file that is replaced or
+    edited gets a new id (and its old results are dropped by the next run).
+    """
+    text = str(path)
+    p = Path(text) if _is_glob(text) else Path(text).resolve()
+    if _is_glob(text) or p.is_dir():
+        files = _images(str(p))
+        stamp: Any = [(Path(f).name, *_stat(f)) for f in files]
+        stem = p.name if p.is_dir() else p.parent.name
+    else:
+        stamp = _stat(p)
+        stem = p.stem
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", stem).strip("._")[:40] or "video"
+    return f"{stem}-{_hash(str(p), stamp)[:12]}"
+
+
+def _stat(p: str | Path) -> tuple[int, int] | None:
+    try:
+        st = os.stat(p)
+    except OSError:
+        return None  # a missing file still gets an id: its summary row says what is wrong
+    return st.st_size, st.st_mtime_ns
+
+
+def find_inputs(
+    inputs: Sequence[str | Path],
+    *,
+    fps: float | None = None,
+    alert_after: float = 0.5,
+    hysteresis: float = 5.0,
+) -> list[tuple[str, dict[str, Any]]]:
+    """Expand ``inputs`` into ``(path, per-video options)``, in order, each path once.
+
+    * a ``.csv`` file is a manifest (see :data:`MANIFEST_COLUMNS`);
+    * another file is a video;
+    * a folder is searched recursively for files ending in :data:`VIDEO_EXTENSIONS`;
+      with ``fps``, every folder holding images is also one image sequence;
+    * a glob (``*``, ``?``, ``[``; ``**`` recurses) is expanded and each match
+      taken as above.
+
+    ``alert_after`` and ``hysteresis`` apply to the manifests' ``expect`` cells.
+    Raises :class:`FlowdirError` for an input that names nothing usable.
+    """
+    out: dict[str, dict[str, Any]] = {}
+
+    def add(path: str, opts: dict[str, Any], origin: str) -> None:
+        key = str(Path(path).resolve()) if not _is_glob(path) else path
+        if key in out and out[key] != opts:
+            raise FlowdirError(f"{origin}: {path} is listed twice with different options")
+        out.setdefault(key, opts)
+
+    def walk(folder: Path, origin: str) -> int:
+        n = 0
+        for dirpath, dirnames, filenames in os.walk(folder):
+            dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
+            names = sorted(f for f in filenames if not f.startswith("."))
+            for f in names:
+                if Path(f).suffix.lower() in VIDEO_EXTENSIONS:
+                    add(os.path.join(dirpath, f), {}, origin)
+                    n += 1
+            if fps is not None and any(Path(f).suffix.lower() in IMAGE_EXTENSIONS for f in names):
+                add(dirpath, {"fps": fps}, origin)
+                n += 1
+        return n
+
+    for item in inputs:
+        text = str(item)
+        if _is_glob(text) and not os.path.exists(text):
+            matches = sorted(globlib.glob(text, recursive=True))
+            n = 0
+            for m in matches:
+                if os.path.isdir(m):
+                    n += walk(Path(m), text)
+                elif Path(m).suffix.lower() in VIDEO_EXTENSIONS:
+                    add(m, {}, text)
+                    n += 1
+            if not n:
+                raise FlowdirError(f"{text}: matches no videos ({len(matches)} paths matched)")
+        elif os.path.isdir(text):
+            if not walk(Path(text), text):
+                hint = "" if fps is not None else "; give --fps to read image folders"
+                raise FlowdirError(f"{text}: no videos found in the folder{hint}")
+        elif os.path.isfile(text):
+            if text.lower().endswith(".csv"):
+                for path, opts in read_manifest(
+                    text, alert_after=alert_after, hysteresis=hysteresis
+                ):
+                    add(path, opts, text)
+            elif Path(text).suffix.lower() in IMAGE_EXTENSIONS:
+                raise FlowdirError(
+                    f"{text}: an image; give its folder (with --fps) for an image sequence"
+                )
+            else:
+                add(text, {}, text)
+        else:
+            raise FlowdirError(f"{text}: no such file or folder")
+    return [(path, opts) for path, opts in out.items()]
+
+
+def _number(cell: str, name: str, where: str) -> float:
+    try:
+        v = float(cell)
+    except ValueError:
+        raise FlowdirError(f"{where}: column {name}: {cell!r} is not a number") from None
+    if not math.isfinite(v):
+        raise FlowdirError(f"{where}: column {name}: {cell!r} is not a finite number")
+    return v
+
+
+def read_manifest(
+    path: str | Path, *, alert_after: float = 0.5, hysteresis: float = 5.0
+) -> list[tuple[str, dict[str, Any]]]:
+    """``(path, options)`` per row of a manifest CSV (columns: :data:`MANIFEST_COLUMNS`).
+
+    Options use :func:`flowdir.video.analyze_video`'s names (``fps``, ``start``,
+    ``end``, ``regions``, ``expect``, ``m_per_px``); ``expect`` cells get
+    ``alert_after`` (s) and ``hysteresis`` (°).
+    """
+    base = Path(path).resolve().parent
+    try:
+        f = open(path, newline="", encoding="utf-8-sig")
+    except OSError as exc:
+        raise FlowdirError(f"{path}: cannot open the manifest ({exc.strerror})") from None
+    rows = []
+    with f:
+        reader = csv.DictReader(f)
+        names = [n.strip() for n in reader.fieldnames or []]
+        if "path" not in names:
+            raise FlowdirError(
+                f"{path}: a manifest needs a 'path' column; header is {','.join(names) or 'empty'}"
+            )
+        unknown = [n for n in names if n not in MANIFEST_COLUMNS]
+        if unknown:
+            raise FlowdirError(
+                f"{path}: unknown manifest column(s) {', '.join(unknown)}; "
+                f"known: {', '.join(MANIFEST_COLUMNS)}"
+            )
+        reader.fieldnames = names
+        for row in reader:
+            where = f"{path}:{reader.line_num}"
+            cells = {k: (v or "").strip() for k, v in row.items() if k is not None}
+            if not cells.get("path"):
+                raise FlowdirError(f"{where}: the path is empty")
+            p = cells["path"]
+            p = p if os.path.isabs(p) else str(base / p)
+            opts: dict[str, Any] = {}
+            for name in ("fps", "start", "end", "m_per_px"):
+                if cells.get(name):
+                    opts[name] = _number(cells[name], name, where)
+            if cells.get("roi"):
+                try:
+                    opts["regions"] = _regions(cells["roi"].split("|"))
+                except FlowdirError as exc:
+                    raise FlowdirError(f"{where}: {exc}") from None
+            if cells.get("expect"):
+                try:
+                    opts["expect"] = parse_expect(
+                        [t.strip() for t in cells["expect"].split("|")],
+                        min_duration=alert_after,
+                        hysteresis=hysteresis,
+                    )
+                except FlowdirError as exc:
+                    raise FlowdirError(f"{where}: {exc}") from None
+            if (os.path.isdir(p) or _is_glob(p)) and "fps" not in opts:
+                raise FlowdirError(f"{where}: {p} is an image sequence; give its fps")
+            rows.append((p, opts))
+    return rows
+
+
+def _regions(texts: Sequence[str]) -> tuple[Region, ...]:
+    out = []
+    for i, text in enumerate(texts):
+        reg = Region.parse(text)
+        out.append(reg if reg.name else Region(f"roi{i + 1}", reg.rect, reg.polygon))
+    return tuple(out)

@@ -1,0 +1,52 @@
+"""One video's job (its id, options and their fingerprint) and its plan of time chunks."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from .inputs import _hash, video_id
+
+
+@dataclass(frozen=True)
+class Job:
+    """One video to analyse: its id, path and :func:`analyze_video` options.
+
+    ``fingerprint`` hashes the id and the options: results made with other
+    options are redone, not reused.
+    """
+
+    video: str
+    path: str
+    options: dict[str, Any]
+    fingerprint: str
+
+    @classmethod
+    def make(cls, path: str, options: dict[str, Any]) -> Job:
+        vid = video_id(path)
+        return cls(vid, path, dict(options), _hash(vid, sorted(options.items()))[:16])
+
+
+def _plan(
+    job: Job, probe: dict[str, Any], chunk_seconds: float | None
+) -> list[tuple[float | None, float | None]]:
+    """Time ranges ``[start, end)`` that tile the video's range, each ≥ ``chunk_seconds``.
+
+    Boundaries fall half a frame before a kept frame (one every ``step`` frames,
+    counted from the range's first frame), so every chunk starts on the frame one
+    pass would have kept and the pair across a boundary belongs to the chunk
+    before it. That assumes a constant frame rate; with a variable one, step 1
+    still tiles exactly (boundaries between any two frames do).
+    """
+    start, end = job.options.get("start"), job.options.get("end")
+    fps, duration = probe.get("fps"), probe.get("duration")
+    stop = end if end is not None else duration
+    if not chunk_seconds or not fps or stop is None:
+        return [(start, end)]
+    step = int(job.options.get("step", 1))
+    first = max(0, math.ceil((start or 0.0) * fps - 1e-6))
+    per_chunk = max(step, round(chunk_seconds * fps / step) * step)
+    n = max(1, math.floor((stop * fps - first) / per_chunk))
+    bounds = [(first + k * per_chunk - 0.5) / fps for k in range(1, n)]
+    return list(zip([start, *bounds], [*bounds, end], strict=True))

@@ -1,0 +1,115 @@
+"""The Parquet dataset on disk: its tables' parts, the work folders of chunks in
+progress, the summaries (each video's completion marker) and :func:`read`."""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from .._results import write_rows
+from ..motion import FlowdirError
+from ..video import ROW_COLUMNS
+from .inputs import _hash
+from .plan import Job
+
+_SECTORS = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
+
+#: The per-video summary table (plus the partition column ``video``).
+SUMMARY_COLUMNS = (
+    "path",
+    "status",
+    "error",
+    "pairs",
+    "duration_s",
+    "dominant_direction_deg",
+    "compass",
+    "coherence",
+    "speed",
+    "speed_p90",
+    "speed_unit",
+    "moving_share",
+    "alerts",
+    "reference",
+    "method",
+    "speed_m_s",
+    "speed_km_h",
+    "chunks",
+    "seconds",
+    "fingerprint",
+    *(f"sector_{s}" for s in _SECTORS),
+)
+
+ROW_FILE_COLUMNS = ("path", *ROW_COLUMNS)
+_PART = "part-0.parquet"
+
+
+def _part(out: Path, table: str, vid: str) -> Path:
+    return out / table / f"video={vid}" / _PART
+
+
+def _workdir(out: Path, job: Job, plan: list[tuple[float | None, float | None]]) -> Path:
+    return out / "_work" / job.video / _hash(job.fingerprint, plan)[:12]
+
+
+def _write(out: Path, table: str, vid: str, rows: list[dict[str, Any]], columns: Sequence[str]):
+    part = _part(out, table, vid)
+    part.parent.mkdir(parents=True, exist_ok=True)
+    for stale in part.parent.glob(".*.tmp"):  # left by a writer that was killed
+        stale.unlink(missing_ok=True)
+    write_rows(part, rows, columns=columns, metadata={"flowdir.video": vid})
+
+
+def _remove(out: Path, vid: str, tables: Sequence[str] = ("rows", "events", "summary")) -> None:
+    for table in tables:  # the summary (the completion marker) last
+        shutil.rmtree(out / table / f"video={vid}", ignore_errors=True)
+
+
+def _summary_on_disk(out: Path, vid: str) -> dict[str, Any] | None:
+    import pyarrow.parquet as pq
+
+    part = _part(out, "summary", vid)
+    try:
+        rows = pq.read_table(part).to_pylist()
+    except (OSError, ValueError):
+        return None
+    return {"video": vid, **rows[0]} if rows else None
+
+
+def _done(out: Path, job: Job) -> dict[str, Any] | None:
+    s = _summary_on_disk(out, job.video)
+    if s and s.get("status") == "ok" and s.get("fingerprint") == job.fingerprint:
+        return s
+    return None
+
+
+def read(out: str | Path, table: str = "rows") -> Any:
+    """One table of a batch dataset as a ``pyarrow.Table``, with the ``video`` column.
+
+    ``table`` is ``"rows"``, ``"events"`` or ``"summary"``. The same as
+    ``pyarrow.dataset.dataset(OUT/table, partitioning=hive with video: string)``.
+    """
+    import pyarrow as pa
+    import pyarrow.dataset as ds
+
+    if table not in ("rows", "events", "summary"):
+        raise FlowdirError(f"table must be rows, events or summary; got {table!r}")
+    folder = Path(out) / table
+    if not folder.is_dir():
+        raise FlowdirError(f"{folder}: no such table (not a flowdir batch dataset?)")
+    part = ds.partitioning(pa.schema([("video", pa.string())]), flavor="hive")
+    return ds.dataset(folder, format="parquet", partitioning=part).to_table()
+
+
+def _existing(out: Path) -> dict[str, dict[str, Any]]:
+    """The summaries already in the dataset, by video id."""
+    folder = out / "summary"
+    if not folder.is_dir():
+        return {}
+    found = {}
+    for d in folder.glob("video=*"):
+        s = _summary_on_disk(out, d.name[len("video=") :])
+        if s is not None:
+            found[s["video"]] = s
+    return found
