@@ -24,16 +24,18 @@ from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from starlette.datastructures import UploadFile
 
 from ..motion import FlowdirError
-from . import api_uploads
+from . import uploads
 from .errors import ApiError
 from .jobs import Job, JobManager, QueueFull
 from .options import OptionError
+from .uploads import manager as _manager
+from .uploads import save_upload
+from .uploads import too_large as too_large  # app.py: api_jobs.too_large
 
 __all__ = ["router"]
 
 router = APIRouter(prefix="/api/v1/jobs", tags=["jobs"])
 
-_SUFFIX = re.compile(r"^\.[a-z0-9]{1,8}$")
 _FILE = re.compile(r"^[a-z0-9_-]{1,40}\.[a-z0-9]{1,5}$")
 _RESERVED_OPTIONS = {"path", "progress", "cancel", "outdir", "filename"}
 _SSE_POLL_S = 0.25
@@ -70,21 +72,11 @@ _UPLOAD_BODY = {
 }
 
 
-def _manager(request: Request) -> JobManager:
-    return request.app.state.jobs
-
-
 def _job(request: Request, job_id: str) -> Job:
     job = _manager(request).get(job_id)
     if job is None:
         raise ApiError(404, f"no job with id {job_id!r} (it may have been cleaned up)", "job_id")
     return job
-
-
-def _clean_name(name: str | None) -> str:
-    """A client's file name for display only: the last path part, printable, ≤ 200 chars."""
-    base = PurePath((name or "").replace("\\", "/")).name
-    return "".join(c for c in base if c.isprintable())[:200]
 
 
 def _options(text: Any) -> dict[str, Any]:
@@ -145,12 +137,12 @@ async def create_job(request: Request) -> JSONResponse:
         if ref:
             if not isinstance(ref, str):
                 raise ApiError(422, "upload is the id of a stored upload, not a file", "upload")
-            if ref == api_uploads.SAMPLE_ID:
-                filename = api_uploads.SAMPLE_NAME
+            if ref == uploads.SAMPLE_ID:
+                filename = uploads.SAMPLE_NAME
                 dest = manager.store.new_upload_path(".mp4")
-                await run_in_threadpool(shutil.copyfile, api_uploads.sample_path(), dest)
+                await run_in_threadpool(shutil.copyfile, uploads.sample_path(), dest)
             else:
-                stored = api_uploads.stored(request, ref)
+                stored = uploads.stored(request, ref)
                 dest, filename = manager.store.upload_path(stored), stored.filename
         else:
             dest, filename = await save_upload(request, upload, "file")
@@ -163,40 +155,10 @@ async def create_job(request: Request) -> JSONResponse:
             dest.unlink(missing_ok=True)
         raise ApiError(429, str(exc)) from None
     except KeyError:
-        raise ApiError(404, api_uploads.gone(ref), "upload") from None
+        raise ApiError(404, uploads.gone(ref), "upload") from None
     return JSONResponse(
         job.to_dict(), status_code=202, headers={"Location": f"/api/v1/jobs/{job.id}"}
     )
-
-
-async def save_upload(request: Request, upload: Any, field: str) -> tuple[Any, str]:
-    """Check a multipart file and store it in ``uploads/`` under a generated name."""
-    limit = int(request.app.state.max_upload_mb * 2**20)
-    if not isinstance(upload, UploadFile):
-        raise ApiError(
-            422, f"{field} is required (a multipart upload field named {field!r})", field
-        )
-    if upload.size is not None and upload.size > limit:
-        raise ApiError(413, too_large(request.app.state.max_upload_mb), field)
-    if not upload.size:
-        raise ApiError(422, f"{field} is empty", field)
-    filename = _clean_name(upload.filename)
-    suffix = PurePath(filename).suffix.lower()
-    dest = _manager(request).store.new_upload_path(suffix if _SUFFIX.match(suffix) else "")
-    await run_in_threadpool(_save, upload, dest)
-    return dest, filename
-
-
-def too_large(mb: float) -> str:
-    return f"the upload is larger than this server's limit of {mb:g} MiB"
-
-
-def _save(upload: UploadFile, dest: Any) -> None:
-    upload.file.seek(0)
-    part = dest.with_name(dest.name + ".part")
-    with open(part, "wb") as out:
-        shutil.copyfileobj(upload.file, out, 1 << 20)
-    part.rename(dest)
 
 
 @router.get("", summary="All jobs, oldest first")

@@ -8,9 +8,6 @@ sending the file again. The id ``sample`` is the built-in sample clip.
 from __future__ import annotations
 
 import functools
-import importlib.resources
-import json
-from pathlib import Path
 from typing import Any
 
 from fastapi import APIRouter, Request
@@ -18,16 +15,22 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
 
 from ..motion import FlowdirError
-from ..viz import png_bytes
 from .errors import ApiError
-from .jobs import JobManager, Upload
+from .uploads import (
+    SAMPLE_ID,
+    SAMPLE_NAME,
+    first_frame_png,
+    probe,
+    sample_path,
+    sample_truth,
+    save_upload,
+    stored,
+)
+from .uploads import manager as _manager
 
 __all__ = ["SAMPLE_ID", "SAMPLE_NAME", "probe", "router", "sample_path", "sample_truth"]
 
 router = APIRouter(prefix="/api/v1/uploads", tags=["uploads"])
-
-SAMPLE_ID = "sample"
-SAMPLE_NAME = "sample.mp4"
 
 _UPLOAD_BODY = {
     "requestBody": {
@@ -43,71 +46,6 @@ _UPLOAD_BODY = {
         },
     }
 }
-
-
-def sample_path() -> Path:
-    """The sample clip shipped with flowdir (written by scripts/make_sample_clip.py)."""
-    return Path(str(importlib.resources.files("flowdir") / "data" / SAMPLE_NAME))
-
-
-@functools.cache
-def sample_truth() -> dict[str, Any]:
-    """How the sample clip's disc really moves (sample.json, written with the clip)."""
-    return json.loads(sample_path().with_suffix(".json").read_text())
-
-
-def probe(path: Path, filename: str = "") -> dict[str, Any]:
-    """What a video holds (size, rate, length); FlowdirError naming ``filename`` if no video."""
-    from .. import video
-
-    name = filename or path.name
-    if path.suffix.lower() in video.IMAGE_EXTENSIONS:
-        raise FlowdirError(
-            f"{name}: is an image; a job analyses a video (two images go to /api/v1/flow)"
-        )
-    try:
-        src = video.open_source(path)
-        first = next(iter(src), None)
-    except FlowdirError as exc:
-        raise FlowdirError(str(exc).replace(str(path), name)) from None
-    if first is None:
-        raise FlowdirError(f"{name}: has no frames")
-    i = src.info
-    return {
-        "media": "video",
-        "width": i.width,
-        "height": i.height,
-        "fps": i.fps,
-        "duration_s": i.duration,
-        "frames": i.frames,
-    }
-
-
-def first_frame_png(path: Path) -> bytes:
-    from .. import video
-
-    src = video.open_source(path, color=True)
-    frames = iter(src)
-    try:
-        frame = next(frames)
-    finally:
-        frames.close()  # type: ignore[attr-defined]
-    return png_bytes(frame.color)
-
-
-def _manager(request: Request) -> JobManager:
-    return request.app.state.jobs
-
-
-def gone(upload_id: str | None) -> str:
-    return f"no upload with id {upload_id!r} (uploads are kept for a day after their last use)"
-
-
-def stored(request: Request, upload_id: str) -> Upload:
-    up = _manager(request).store.get_upload(upload_id)
-    if up is None:
-        raise ApiError(404, gone(upload_id), "upload")
-    return up
 
 
 def _answer(upload_id: str, filename: str, size: int, info: dict[str, Any]) -> dict[str, Any]:
@@ -140,8 +78,6 @@ def _sample_answer() -> dict[str, Any]:
     },
 )
 async def create_upload(request: Request) -> JSONResponse:
-    from .api_jobs import save_upload
-
     async with request.form(max_files=1, max_fields=2) as form:
         dest, filename = await save_upload(request, form.get("file"), "file")
     try:
