@@ -1,0 +1,443 @@
+"""Frames with true timestamps: the sources a video analysis reads.
+
+Sources yield :class:`Frame` objects in order, each with the time it was shown:
+
+* video files through PyAV, ``t = pts × time_base`` (so Δt is right for
+  variable frame rates too);
+* image sequences (a folder or a glob), ``t = index / fps``;
+* cameras and network streams (an integer index or an rtsp/http URL) through
+  OpenCV's VideoCapture, ``t`` = wall-clock seconds since the first frame.
+
+:func:`open_source` picks the source from what it is given and applies the
+range options (``start``/``end`` in seconds, ``step`` in frames, ``scale``,
+``max_frames``). ``_Prefetch`` runs a source in a thread a few frames ahead, so
+decoding goes on beside the flow.
+"""
+
+from __future__ import annotations
+
+import glob as globlib
+import math
+import os
+import queue
+import re
+import threading
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import motion
+from ..motion import FlowdirError
+
+__all__ = [
+    "IMAGE_EXTENSIONS",
+    "CameraSource",
+    "Frame",
+    "ImageSequenceSource",
+    "SourceInfo",
+    "StreamProblem",
+    "VideoFileSource",
+    "open_source",
+]
+
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".webp")
+
+
+@dataclass
+class Frame:
+    """One decoded frame.
+
+    Attributes
+    ----------
+    index : int
+        Position in the source (0-based, counting every frame, also skipped ones).
+    t : float
+        Presentation time in seconds from the start of the source.
+    gray : ndarray (H, W) uint8
+        The frame as gray levels (after any scaling), what flow is computed on.
+    color : ndarray (H, W, 3) uint8 or None
+        RGB, only when the source was asked for colour (annotated video).
+    """
+
+    index: int
+    t: float
+    gray: NDArray[np.uint8]
+    color: NDArray[np.uint8] | None = None
+
+
+@dataclass
+class SourceInfo:
+    """What is known about a source before reading it."""
+
+    name: str
+    kind: str  # "file", "images" or "camera"
+    width: int
+    height: int
+    fps: float | None  # nominal frame rate, if the source states one
+    duration: float | None  # seconds, if known
+    frames: int | None  # frame count, if known
+
+
+class StreamProblem(Exception):
+    """The source broke off mid-stream; what came before it is good."""
+
+    def __init__(self, t: float | None, message: str) -> None:
+        where = "" if t is None else f" after t={t:.3f} s"
+        super().__init__(f"{message}{where}")
+        self.t = t
+        self.message = message
+
+
+@dataclass(frozen=True)
+class _Options:
+    start: float | None = None
+    end: float | None = None
+    step: int = 1
+    scale: float | None = None
+    max_frames: int | None = None
+    color: bool = False
+
+    def size(self, w: int, h: int) -> tuple[int, int]:
+        if self.scale is None:
+            return w, h
+        return max(8, int(round(w * self.scale)) // 2 * 2), max(
+            8, int(round(h * self.scale)) // 2 * 2
+        )
+
+
+class _Source:
+    info: SourceInfo
+    opts: _Options
+
+    def _frames(self) -> Iterator[tuple[int, float, Any]]:  # (index, t, raw)
+        raise NotImplementedError
+
+    def _convert(self, raw: Any) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]:
+        raise NotImplementedError
+
+    def __iter__(self) -> Iterator[Frame]:
+        o = self.opts
+        seen = kept = 0
+        for index, t, raw in self._frames():
+            if o.start is not None and t < o.start - 1e-9:
+                continue
+            aligned = seen % o.step == 0
+            seen += 1
+            if not aligned:
+                continue
+            yield Frame(index, t, *self._convert(raw))
+            kept += 1
+            if o.end is not None and t >= o.end - 1e-9:
+                return  # this frame closed the last pair that starts before `end`
+            if o.max_frames is not None and kept >= o.max_frames:
+                return
+
+
+class VideoFileSource(_Source):
+    """A video file decoded by PyAV, with each frame's real timestamp."""
+
+    def __init__(self, path: str | Path, opts: _Options) -> None:
+        import av
+
+        self.path = Path(path)
+        self.opts = opts
+        if not self.path.exists():
+            raise FlowdirError(f"{self.path}: no such file")
+        if self.path.is_dir():
+            raise FlowdirError(f"{self.path}: is a folder; give --fps to read it as images")
+        if self.path.stat().st_size == 0:
+            raise FlowdirError(f"{self.path}: the file is empty")
+        try:
+            with av.open(str(self.path)) as c:
+                if not c.streams.video:
+                    raise FlowdirError(f"{self.path}: has no video stream")
+                s = c.streams.video[0]
+                if s.codec_context.width <= 0:
+                    raise FlowdirError(f"{self.path}: the video stream has no frame size")
+                dur = (
+                    float(s.duration * s.time_base)
+                    if s.duration
+                    else (c.duration / 1e6 if c.duration else None)
+                )
+                rate = float(s.average_rate) if s.average_rate else None
+                w, h = opts.size(s.codec_context.width, s.codec_context.height)
+                self.info = SourceInfo(str(self.path), "file", w, h, rate, dur, s.frames or None)
+        except av.error.FFmpegError as exc:
+            raise FlowdirError(
+                f"{self.path}: not a video that can be read ({_av_message(exc)})"
+            ) from None
+
+    def _frames(self) -> Iterator[tuple[int, float, Any]]:
+        import av
+
+        w, h = self.info.width, self.info.height
+        self._size = (w, h)
+        container = av.open(str(self.path))
+        try:
+            stream = container.streams.video[0]
+            stream.thread_type = "AUTO"  # frame threads: decoding keeps up with flow
+            t0 = None
+            start = self.opts.start
+            if start:
+                container.seek(int(start / stream.time_base), stream=stream, backward=True)
+            index = -1
+            last_t = None
+            origin = stream.start_time or 0
+            try:
+                for frame in container.decode(stream):
+                    index += 1
+                    if frame.pts is None:
+                        continue
+                    t = float((frame.pts - origin) * stream.time_base)
+                    if t0 is None and start:
+                        # after a seek the index is unknown; count from the stream rate
+                        rate = float(stream.average_rate or 0) or None
+                        index = int(round(t * rate)) if rate else index
+                    t0 = t
+                    last_t = t
+                    yield index, t, frame
+            except av.error.FFmpegError as exc:
+                raise StreamProblem(
+                    last_t, f"{self.path}: decoding failed ({_av_message(exc)})"
+                ) from None
+            stated = self.info.duration
+            frame_time = 1.0 / self.info.fps if self.info.fps else 0.0
+            if (
+                stated is not None
+                and last_t is not None
+                and self.opts.end is None
+                and last_t < stated - 3 * frame_time - 0.05
+            ):
+                # FFmpeg stops quietly at a cut-off end: compare with what the file states
+                raise StreamProblem(
+                    last_t,
+                    f"{self.path}: the video ends before its stated "
+                    f"duration of {stated:.3f} s (truncated?)",
+                )
+        finally:
+            container.close()
+
+    def _convert(self, frame: Any) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]:
+        w, h = self._size
+        gray = frame.reformat(width=w, height=h, format="gray").to_ndarray()
+        color = None
+        if self.opts.color:
+            color = frame.reformat(width=w, height=h, format="rgb24").to_ndarray()
+        return np.ascontiguousarray(gray), color
+
+
+def _av_message(exc: Exception) -> str:
+    return getattr(exc, "strerror", None) or str(exc)
+
+
+def _natural_key(p: str) -> list[Any]:
+    return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", p)]
+
+
+class ImageSequenceSource(_Source):
+    """A folder or glob of images, in natural order (frame2 before frame10), at ``fps``."""
+
+    def __init__(self, pattern: str | Path, fps: float, opts: _Options) -> None:
+        self.opts = opts
+        p = str(pattern)
+        if os.path.isdir(p):
+            files = [str(f) for f in Path(p).iterdir() if f.suffix.lower() in IMAGE_EXTENSIONS]
+        else:
+            files = [f for f in globlib.glob(p) if Path(f).suffix.lower() in IMAGE_EXTENSIONS]
+        if not files:
+            raise FlowdirError(f"{p}: no images found (looked for {', '.join(IMAGE_EXTENSIONS)})")
+        self.files = sorted(files, key=_natural_key)
+        self.fps = float(1.0 / motion.resolve_dt(fps=fps))
+        first = cv2.imread(self.files[0], cv2.IMREAD_GRAYSCALE)
+        if first is None:
+            raise FlowdirError(f"{self.files[0]}: not an image that can be read")
+        w, h = opts.size(first.shape[1], first.shape[0])
+        self._native = first.shape
+        self.info = SourceInfo(
+            p, "images", w, h, self.fps, len(self.files) / self.fps, len(self.files)
+        )
+
+    def _frames(self) -> Iterator[tuple[int, float, Any]]:
+        first = 0
+        if self.opts.start:
+            first = max(0, int(math.ceil(self.opts.start * self.fps - 1e-9)))
+        for i in range(first, len(self.files)):
+            yield i, i / self.fps, self.files[i]
+
+    def _convert(self, path: str) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]:
+        img = cv2.imread(path, cv2.IMREAD_COLOR if self.opts.color else cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise StreamProblem(None, f"{path}: not an image that can be read")
+        if img.shape[:2] != self._native[:2]:
+            raise StreamProblem(
+                None,
+                f"{path}: is {img.shape[1]}×{img.shape[0]}, the sequence "
+                f"started at {self._native[1]}×{self._native[0]}",
+            )
+        size = (self.info.width, self.info.height)
+        if size != (img.shape[1], img.shape[0]):
+            img = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+        if self.opts.color:
+            rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+            return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), rgb
+        return img, None
+
+
+class CameraSource(_Source):
+    """A camera index or network stream through OpenCV, timed by the wall clock."""
+
+    def __init__(self, spec: str | int, opts: _Options) -> None:
+        self.opts = opts
+        self.spec = spec
+        self.cap = cv2.VideoCapture(spec)
+        if not self.cap.isOpened():
+            raise FlowdirError(f"{spec}: cannot open the camera or stream")
+        w = int(self.cap.get(cv2.CAP_PROP_FRAME_WIDTH))
+        h = int(self.cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        fps = self.cap.get(cv2.CAP_PROP_FPS) or None
+        w, h = opts.size(w, h)
+        self.info = SourceInfo(str(spec), "camera", w, h, fps, None, None)
+
+    def _frames(self) -> Iterator[tuple[int, float, Any]]:
+        t0 = None
+        index = -1
+        try:
+            while True:
+                ok, img = self.cap.read()
+                now = time.monotonic()
+                if not ok:
+                    return
+                t0 = now if t0 is None else t0
+                index += 1
+                yield index, now - t0, img
+        finally:
+            self.cap.release()
+
+    def _convert(self, img: NDArray) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]:
+        size = (self.info.width, self.info.height)
+        if size != (img.shape[1], img.shape[0]):
+            img = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+        gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+        return gray, (cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if self.opts.color else None)
+
+
+def open_source(
+    source: str | int | Path,
+    *,
+    fps: float | None = None,
+    start: float | None = None,
+    end: float | None = None,
+    step: int = 1,
+    scale: float | None = None,
+    max_frames: int | None = None,
+    color: bool = False,
+) -> _Source:
+    """Open a video file, an image sequence or a camera/stream as an iterable of frames.
+
+    Parameters
+    ----------
+    source : str, int or Path
+        A video file; a folder or glob of images (needs ``fps``); a camera index
+        (int or digits) or an ``rtsp://``, ``http(s)://`` URL.
+    fps : float, optional
+        Frame rate of an image sequence. Video files carry their own timestamps.
+    start, end : float, optional
+        Seconds: frames from ``start`` on; pairs whose first frame is before ``end``
+        (the frame at ``end`` closes the last pair), so chunks [a, b), [b, c) tile
+        a video without losing or repeating a pair.
+    step : int
+        Keep every ``step``-th frame: pairs are ``step`` frames apart.
+    scale : float, optional
+        Resize factor applied on decoding (0.5 halves width and height).
+    max_frames : int, optional
+        Stop after this many kept frames.
+    color : bool
+        Also decode RGB (for annotated video).
+    """
+    if not isinstance(step, int) or step < 1:
+        raise FlowdirError(f"step must be a whole number ≥ 1 of frames; got {step!r}")
+    if scale is not None and not (0 < scale <= 4 and math.isfinite(scale)):
+        raise FlowdirError(f"scale must be > 0 and ≤ 4; got {scale!r}")
+    for name, v in (("start", start), ("end", end)):
+        if v is not None and not (math.isfinite(v) and v >= 0):
+            raise FlowdirError(f"{name} must be ≥ 0 seconds; got {v!r}")
+    if start is not None and end is not None and end <= start:
+        raise FlowdirError(f"end ({end} s) must be after start ({start} s)")
+    if max_frames is not None and max_frames < 2:
+        raise FlowdirError(f"max_frames must be ≥ 2 (a pair); got {max_frames!r}")
+    opts = _Options(start, end, step, scale, max_frames, color)
+    text = str(source)
+    if isinstance(source, int) or text.isdigit():
+        return CameraSource(int(text), opts)
+    if re.match(r"^(rtsp|rtmp|https?|udp|tcp)://", text):
+        return CameraSource(text, opts)
+    looks_like_images = (
+        os.path.isdir(text)
+        or any(ch in text for ch in "*?[")
+        or (Path(text).suffix.lower() in IMAGE_EXTENSIONS)
+    )
+    if looks_like_images:
+        if fps is None:
+            raise FlowdirError(f"{text}: an image sequence needs --fps (frames per second)")
+        return ImageSequenceSource(text, fps, opts)
+    if fps is not None:
+        raise FlowdirError("--fps is for image sequences; a video file has its own timestamps")
+    return VideoFileSource(text, opts)
+
+
+class _Prefetch:
+    """Runs an iterator in a thread, a few items ahead (decoding beside the flow)."""
+
+    _END = object()
+
+    def __init__(self, it: Iterable[Any], depth: int = 4) -> None:
+        self._q: queue.Queue[Any] = queue.Queue(depth)
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, args=(iter(it),), daemon=True)
+        self._t.start()
+
+    def _run(self, it: Iterator[Any]) -> None:
+        try:
+            for item in it:
+                while not self._stop.is_set():
+                    try:
+                        self._q.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if self._stop.is_set():
+                    break
+            self._put(self._END)
+        except BaseException as exc:  # handed to the consumer, raised there
+            self._put(exc)
+        finally:
+            close = getattr(it, "close", None)
+            if close is not None:
+                close()
+
+    def _put(self, item: Any) -> None:
+        while not self._stop.is_set():
+            try:
+                self._q.put(item, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def __iter__(self) -> Iterator[Any]:
+        while True:
+            item = self._q.get()
+            if item is self._END:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(timeout=5)

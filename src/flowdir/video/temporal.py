@@ -1,0 +1,252 @@
+"""What a pair owes to the pairs before it: expected direction, alerts, smoothing.
+
+Directions are degrees in the run's reference (see :mod:`flowdir.motion`), times
+seconds from the start of the source. :class:`Expectation` is ``center ±
+tolerance``; :class:`AlertTracker` turns a direction series into alert
+:class:`Event` s with hysteresis; :class:`Temporal` holds the smoother and one
+tracker per scope (``"frame"`` or a region name), fed pair by pair by
+:func:`~flowdir.video.track` or from stored rows by :func:`~flowdir.video.replay`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .. import circular, motion
+from ..motion import FlowdirError
+from .results import _num
+
+__all__ = ["AlertTracker", "Event", "Expectation", "Temporal", "parse_expect"]
+
+
+@dataclass(frozen=True)
+class Expectation:
+    """The expected direction ``center ± tolerance`` (degrees, in the run's reference).
+
+    An alert starts once the dominant direction stays more than ``tolerance`` away
+    for ``min_duration`` seconds, and ends once it stays within
+    ``tolerance − hysteresis`` for ``min_duration`` seconds.
+    """
+
+    center: float
+    tolerance: float
+    min_duration: float = 0.5
+    hysteresis: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not (0 < self.tolerance < 180):
+            raise FlowdirError(
+                f"expect: tolerance must be between 0° and 180°; got {self.tolerance}"
+            )
+        if not (0 <= self.hysteresis < self.tolerance):
+            raise FlowdirError("expect: hysteresis must be ≥ 0° and below the tolerance")
+        if not (self.min_duration >= 0 and math.isfinite(self.min_duration)):
+            raise FlowdirError("expect: min_duration must be ≥ 0 seconds")
+
+    @classmethod
+    def parse(cls, text: str, **kwargs: Any) -> Expectation:
+        """``"90±30"`` or ``"90+-30"`` or ``"90,30"``: centre and tolerance in degrees."""
+        m = re.fullmatch(r"\s*(-?\d+(?:\.\d*)?)\s*(?:±|\+-|\+/-|,)\s*(\d+(?:\.\d*)?)\s*", text)
+        if not m:
+            raise FlowdirError(
+                f"expect {text!r}: write the direction and tolerance as 90±30 "
+                "(or 90+-30), in degrees of the chosen reference"
+            )
+        return cls(float(m.group(1)), float(m.group(2)), **kwargs)
+
+
+def parse_expect(
+    texts: Sequence[str], *, min_duration: float = 0.5, hysteresis: float = 5.0
+) -> Expectation | dict[str, Expectation] | None:
+    """``["90±30"]`` → one :class:`Expectation` for every scope; ``["left:90±30", …]``
+    → one per named scope (``frame`` is the whole frame); ``[]`` → None."""
+    if not texts:
+        return None
+    out: dict[str, Expectation] = {}
+    for text in texts:
+        scope, _, spec = text.rpartition(":") if ":" in text else ("", "", text)
+        e = Expectation.parse(spec, min_duration=min_duration, hysteresis=hysteresis)
+        if not scope:
+            if len(texts) > 1:
+                raise FlowdirError(
+                    "--expect: give either one expectation for everything or NAME:90±30 per region"
+                )
+            return e
+        out[scope.strip()] = e
+    return out
+
+
+@dataclass
+class Event:
+    """One alert: motion went against the expected direction from ``start`` to ``end``."""
+
+    scope: str
+    start: float
+    end: float | None
+    direction_deg: float
+    speed: float
+    max_deviation_deg: float
+    pairs: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "scope": self.scope,
+            "start": self.start,
+            "end": self.end,
+            "duration": None if self.end is None else self.end - self.start,
+            "direction_deg": _num(self.direction_deg),
+            "speed": _num(self.speed),
+            "max_deviation_deg": _num(self.max_deviation_deg),
+            "pairs": self.pairs,
+        }
+
+
+class AlertTracker:
+    """Hysteresis state machine over a direction series, one per scope.
+
+    Feed it each pair's time, dominant direction (NaN = nothing moves, which
+    counts as not deviating) and speed, in order; it says whether an alert is on
+    and collects the finished :class:`Event` s.
+    """
+
+    def __init__(self, expect: Expectation, scope: str = "frame", reference: str = "right-ccw"):
+        self.expect = expect
+        self.scope = scope
+        self.reference = reference
+        self.active = False
+        self.events: list[Event] = []
+        self._since: float | None = None  # when the present candidate change began
+        self._samples: list[tuple[float, float, float]] = []  # (t, direction, speed) of the run
+
+    def update(self, t: float, direction: float, speed: float) -> bool:
+        e = self.expect
+        deviation = (
+            abs(float(motion.angle_difference(direction, e.center)))
+            if math.isfinite(direction)
+            else 0.0
+        )
+        outside = deviation > e.tolerance
+        back = deviation <= e.tolerance - e.hysteresis
+        if not self.active:
+            if outside:
+                self._since = t if self._since is None else self._since
+                self._samples.append((t, direction, speed))
+                if t - self._since >= e.min_duration - 1e-9:
+                    self.active = True
+                    self._start = self._since
+                    self._since = None
+            else:
+                self._since = None
+                self._samples.clear()
+        else:
+            self._samples.append((t, direction, speed))
+            if back:
+                self._since = t if self._since is None else self._since
+                if t - self._since >= e.min_duration - 1e-9:
+                    self._close(self._since)
+            else:
+                self._since = None
+        return self.active
+
+    def _close(self, end: float | None) -> None:
+        inside = [s for s in self._samples if end is None or s[0] < end]
+        dirs = np.array([s[1] for s in inside])
+        speeds = np.array([s[2] for s in inside])
+        mean = circular.mean_angle(dirs, reference=self.reference)
+        dev = motion.angle_difference(dirs[np.isfinite(dirs)], self.expect.center)
+        self.events.append(
+            Event(
+                self.scope,
+                self._start,
+                end,
+                mean.direction,
+                float(np.median(speeds)) if speeds.size else math.nan,
+                float(np.max(np.abs(dev))) if np.size(dev) else math.nan,
+                len(inside),
+            )
+        )
+        self.active = False
+        self._since = None
+        self._samples.clear()
+
+    def finish(self) -> list[Event]:
+        """Close an alert still on at the end of the stream (its end stays open: None)."""
+        if self.active:
+            self._close(None)
+        return self.events
+
+
+class _Smoother:
+    """Causal circular moving mean over the last ``window`` pairs (0/1 = off)."""
+
+    def __init__(self, window: int, reference: str) -> None:
+        self.window = max(1, window)
+        self.reference = reference
+        self._hist: list[tuple[float, float]] = []
+
+    def update(self, direction: float, weight: float) -> float:
+        self._hist.append((direction, weight))
+        del self._hist[: -self.window]
+        d = np.array([h[0] for h in self._hist])
+        w = np.array([h[1] for h in self._hist])
+        return circular.mean_angle(d, weights=w, reference=self.reference).direction
+
+
+class Temporal:
+    """What a pair's row owes to the pairs before it: the smoothed direction and alerts.
+
+    :func:`track` feeds it pair by pair; :func:`replay` feeds it stored rows, so rows
+    computed in separate pieces (time chunks of one video) can be stitched and get
+    exactly the values one pass over the whole video gives.
+    """
+
+    def __init__(
+        self,
+        expects: dict[str, Expectation],
+        *,
+        smooth: int = 5,
+        reference: str = "right-ccw",
+        compensate: bool = False,
+    ) -> None:
+        self.smoother = _Smoother(smooth, reference)
+        self.trackers = {s: AlertTracker(e, s, reference) for s, e in expects.items()}
+        self.compensate = compensate
+
+    def update(
+        self, t: float, values: dict[str, tuple[float, float, float, float | None, float | None]]
+    ) -> tuple[float, dict[str, bool]]:
+        """``values[scope] = (direction, speed, moving_fraction, object_direction,
+        object_speed)``; returns the smoothed frame direction and each scope's alert."""
+        d, spd, mov, _, _ = values["frame"]
+        smoothed = self.smoother.update(d, spd * mov)
+        alerts = {}
+        for scope, tr in self.trackers.items():
+            d, spd, _, od, ospd = values[scope]
+            if self.compensate and od is not None:
+                d, spd = od, ospd  # judged relative to the scene, camera motion removed
+            alerts[scope] = tr.update(t, d, spd)
+        return smoothed, alerts
+
+    def events(self) -> list[Event]:
+        evs = [e for tr in self.trackers.values() for e in tr.finish()]
+        return sorted(evs, key=lambda e: (e.start, e.scope))
+
+
+def _expectations(expect: Any, scopes: list[str]) -> dict[str, Expectation]:
+    if expect is None:
+        return {}
+    if isinstance(expect, Expectation):
+        return dict.fromkeys(scopes, expect)
+    unknown = set(expect) - set(scopes)
+    if unknown:
+        raise FlowdirError(
+            f"expect names unknown region(s): {', '.join(sorted(unknown))}; "
+            f"known: {', '.join(scopes)}"
+        )
+    return dict(expect)
