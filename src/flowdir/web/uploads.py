@@ -23,7 +23,8 @@ from starlette.datastructures import UploadFile
 from ..motion import FlowdirError
 from ..viz import png_bytes
 from .errors import ApiError
-from .jobs import JobManager, Upload
+from .jobs import JobManager
+from .store import Upload
 
 __all__ = [
     "SAMPLE_ID",
