@@ -1,0 +1,386 @@
+"""Tracks of moving objects: Kalman filter per object, Hungarian assignment per pair.
+
+Each track is a constant-velocity :class:`cv2.KalmanFilter` on the centroid and the
+box size, state ``(x, y, w, h, vx, vy, vw, vh)`` in source pixels and px/s (image
+axes, y **down**). Unlike a detection-only tracker, each detection's own flow
+velocity is a *measurement* (``(x, y, w, h, vx, vy)``), so a track's velocity is
+right from its first pair and its predicted position ``centroid + v·dt`` is where
+the object really goes — two objects passing each other stay apart.
+
+Assignment is :func:`scipy.optimize.linear_sum_assignment` on a cost mixing
+``1 − IoU`` of the predicted and detected boxes, the centroid distance to the
+prediction and the velocity difference, both over a gate of ``max(gate_px,
+0.75 · box size)``; pairs beyond the gate, or moving opposite ways, never match.
+
+Life: a track is born tentative, is confirmed (and only then gets its id, 1, 2, …)
+after ``min_hits`` matched pairs in a row, and ends after ``max_misses``
+consecutive pairs without a match (counted in pairs: at 25 fps the default 5 is
+0.2 s). A tentative track that misses once is dropped.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable
+from typing import Any
+
+import cv2
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from .. import circular, motion
+from ..motion import FlowdirError
+from .segment import MovingObject
+
+__all__ = ["Track", "Tracker"]
+
+_BIG = 1e6
+
+
+class Track:
+    """One object followed over pairs.
+
+    Attributes
+    ----------
+    id : int
+        1, 2, … in order of confirmation; 0 while tentative.
+    hits, misses : int
+        Matched pairs so far; consecutive pairs without a match now.
+    first_t, last_t : float
+        Times (s) of the first and the latest matched pair.
+    history : list of dict
+        Per matched pair: ``t`` (s), ``x``, ``y`` (measured centroid, px, y down),
+        ``w``, ``h`` (px), ``vx``, ``vy`` (flow velocity, px/s), ``direction``
+        (deg, reference), ``speed`` (px/s), ``area`` (px²).
+    trail : deque of (x, y)
+        The last ``trail`` filtered centroids, px, for drawing.
+    """
+
+    def __init__(self, obj: MovingObject, t: float, trail: int, reference: str) -> None:
+        self.id = 0
+        self.hits = 1
+        self.misses = 0
+        self.first_t = self.last_t = t
+        self.reference = reference
+        self.history: list[dict[str, float]] = []
+        self.trail: deque[tuple[float, float]] = deque(maxlen=trail)
+        kf = cv2.KalmanFilter(8, 6)
+        kf.measurementMatrix = np.eye(6, 8, dtype=np.float32)
+        kf.errorCovPost = np.diag([4, 4, 16, 16, 100, 100, 400, 400]).astype(np.float32)
+        x, y = obj.centroid
+        w, h = obj.box[2], obj.box[3]
+        kf.statePost = np.array([[x], [y], [w], [h], [obj.vx], [obj.vy], [0], [0]], np.float32)
+        self.kf = kf
+        self._record(obj, t)
+
+    # --- filter -------------------------------------------------------------
+
+    def predict(self, dt: float) -> None:
+        """Advance the filter by ``dt`` seconds (constant velocity)."""
+        f = np.eye(8, dtype=np.float32)
+        f[0, 4] = f[1, 5] = f[2, 6] = f[3, 7] = dt
+        self.kf.transitionMatrix = f
+        q = np.diag([1.0, 1.0, 4.0, 4.0, 25.0, 25.0, 100.0, 100.0]).astype(np.float32)
+        self.kf.processNoiseCov = q * max(dt, 1e-3) / 0.04
+        self.kf.predict()
+        # OpenCV's predict leaves statePost stale: coasting tracks must move on.
+        self.kf.statePost = self.kf.statePre.copy()
+        self.kf.errorCovPost = self.kf.errorCovPre.copy()
+
+    def correct(self, obj: MovingObject, t: float, dt: float) -> None:
+        """Fold in this pair's detection."""
+        sv = (0.3 / max(dt, 1e-3)) ** 2  # flow velocity noise ≈ 0.3 px per pair
+        self.kf.measurementNoiseCov = np.diag([4.0, 4.0, 16.0, 16.0, sv, sv]).astype(np.float32)
+        z = np.array(
+            [[obj.centroid[0]], [obj.centroid[1]], [obj.box[2]], [obj.box[3]], [obj.vx], [obj.vy]],
+            np.float32,
+        )
+        self.kf.correct(z)
+        self.hits += 1
+        self.misses = 0
+        self.last_t = t
+        self._record(obj, t)
+
+    def _record(self, obj: MovingObject, t: float) -> None:
+        self.history.append(
+            {
+                "t": t,
+                "x": obj.centroid[0],
+                "y": obj.centroid[1],
+                "w": float(obj.box[2]),
+                "h": float(obj.box[3]),
+                "vx": obj.vx,
+                "vy": obj.vy,
+                "direction": obj.direction,
+                "speed": obj.speed,
+                "area": obj.area,
+            }
+        )
+        self.trail.append(self.position)
+
+    # --- state --------------------------------------------------------------
+
+    @property
+    def position(self) -> tuple[float, float]:
+        """Filtered centroid (x, y), px, y down."""
+        s = self.kf.statePost
+        return float(s[0, 0]), float(s[1, 0])
+
+    @property
+    def box(self) -> tuple[float, float, float, float]:
+        """Filtered box (x, y, w, h): top-left corner and size, px, y down."""
+        s = self.kf.statePost[:, 0]
+        w, h = max(float(s[2]), 1.0), max(float(s[3]), 1.0)
+        return float(s[0]) - w / 2, float(s[1]) - h / 2, w, h
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        """Filtered velocity (vx, vy), px/s, image axes (vy > 0 = down)."""
+        s = self.kf.statePost
+        return float(s[4, 0]), float(s[5, 0])
+
+    @property
+    def age(self) -> float:
+        """Seconds from the first to the latest matched pair."""
+        return self.last_t - self.first_t
+
+    @property
+    def confirmed(self) -> bool:
+        return self.id > 0
+
+    @property
+    def flow_direction(self) -> float:
+        """Circular mean of the per-pair flow directions weighted by area (deg, reference)."""
+        d = np.array([r["direction"] for r in self.history])
+        w = np.array([r["area"] for r in self.history])
+        return float(circular.mean_angle(d, weights=w, reference=self.reference).direction)
+
+    @property
+    def speed(self) -> float:
+        """Median of the per-pair flow speeds, px/s."""
+        return float(np.median([r["speed"] for r in self.history]))
+
+    def trajectory_velocity(self) -> tuple[float, float]:
+        """Least-squares slope of the measured centroids over time (vx, vy), px/s.
+
+        With two points this is first → last; NaN with one.
+        """
+        if len(self.history) < 2:
+            return math.nan, math.nan
+        t = np.array([r["t"] for r in self.history])
+        if np.ptp(t) <= 0:
+            return math.nan, math.nan
+        x = np.array([r["x"] for r in self.history])
+        y = np.array([r["y"] for r in self.history])
+        tc = t - t.mean()
+        den = float(tc @ tc)
+        return float(tc @ (x - x.mean()) / den), float(tc @ (y - y.mean()) / den)
+
+    @property
+    def trajectory_direction(self) -> float:
+        """Direction of the fitted centroid path (deg, reference); NaN before two pairs."""
+        vx, vy = self.trajectory_velocity()
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            return math.nan
+        return float(motion.direction(vx, vy, reference=self.reference))
+
+    @property
+    def travel_direction(self) -> float:
+        """Direction first → last measured centroid (deg, reference); NaN before two pairs."""
+        if len(self.history) < 2:
+            return math.nan
+        a, b = self.history[0], self.history[-1]
+        return float(motion.direction(b["x"] - a["x"], b["y"] - a["y"], reference=self.reference))
+
+    def against(
+        self, *, center: float, tolerance: float, alert_after: float, hysteresis: float = 5.0
+    ) -> bool:
+        """Whether the track is now moving against ``center ± tolerance`` (deg, reference)
+        and has been for at least ``alert_after`` seconds.
+
+        Replays the track's per-pair flow directions through the run alert state
+        machine (:class:`flowdir.video.temporal.AlertTracker`, same hysteresis).
+        """
+        from ..video.temporal import AlertTracker, Expectation
+
+        alert = AlertTracker(
+            Expectation(center, tolerance, min_duration=alert_after, hysteresis=hysteresis),
+            scope=f"track {self.id}",
+            reference=self.reference,
+        )
+        on = False
+        for r in self.history:
+            on = alert.update(r["t"], r["direction"], r["speed"])
+        return on
+
+    def to_dict(self) -> dict[str, Any]:
+        def num(v: float) -> float | None:
+            return v if math.isfinite(v) else None
+
+        return {
+            "id": self.id,
+            "first_t": self.first_t,
+            "last_t": self.last_t,
+            "age": self.age,
+            "hits": self.hits,
+            "box": list(self.box),
+            "position": list(self.position),
+            "velocity": list(self.velocity),
+            "speed": num(self.speed),
+            "flow_direction": num(self.flow_direction),
+            "trajectory_direction": num(self.trajectory_direction),
+            "trail": [list(p) for p in self.trail],
+        }
+
+
+class Tracker:
+    """Multi-object tracker over :class:`~flowdir.objects.segment.MovingObject` s.
+
+    Parameters
+    ----------
+    min_hits : int
+        Matched pairs in a row before a track is confirmed and gets an id.
+    max_misses : int
+        Consecutive pairs without a match after which a confirmed track ends.
+    trail : int
+        Centroids kept in each track's trail.
+    iou_weight : float
+        Share of ``1 − IoU`` in the assignment cost (the rest: distance to prediction).
+    gate_px : float
+        Smallest gate, px: a detection farther than the gate from a track's
+        prediction (and not overlapping it) cannot be assigned to it.
+    reference : str
+        Direction reference of the tracks' directions.
+
+    Examples
+    --------
+    >>> from flowdir.objects.segment import MovingObject
+    >>> def obj(x):
+    ...     return MovingObject((x - 10, 40, 20, 20), 400.0, (x, 50.0), 100.0, 0.0, 100.0,
+    ...                         0.0, 1.0, 1.0, 0.1, 0.1, 25, 4)
+    >>> tr = Tracker(min_hits=2)
+    >>> for k in range(5):
+    ...     live = tr.update([obj(20 + 4 * k)], t=k * 0.04)
+    >>> [(t.id, round(t.flow_direction), round(t.speed)) for t in live]
+    [(1, 0, 100)]
+    """
+
+    def __init__(
+        self,
+        *,
+        min_hits: int = 3,
+        max_misses: int = 5,
+        trail: int = 30,
+        iou_weight: float = 0.5,
+        gate_px: float = 16.0,
+        reference: str = "right-ccw",
+    ) -> None:
+        for name, v in (("min_hits", min_hits), ("max_misses", max_misses), ("trail", trail)):
+            if not isinstance(v, int) or v < 1:
+                raise FlowdirError(f"{name} must be a whole number ≥ 1; got {v!r}")
+        if not 0 <= iou_weight <= 1:
+            raise FlowdirError(f"iou_weight must be in [0, 1]; got {iou_weight!r}")
+        self.min_hits, self.max_misses, self.trail = min_hits, max_misses, trail
+        self.iou_weight, self.gate_px = float(iou_weight), float(gate_px)
+        self.reference = reference
+        self.live: list[Track] = []
+        self.finished: list[Track] = []
+        self._next_id = 1
+        self._t: float | None = None
+
+    @property
+    def tracks(self) -> list[Track]:
+        """Every confirmed track, ended or not, by id."""
+        return sorted([t for t in self.finished + self.live if t.confirmed], key=lambda t: t.id)
+
+    def update(self, objects: Iterable[MovingObject], *, t: float) -> list[Track]:
+        """Feed one pair's objects at time ``t`` (s, increasing); returns the confirmed
+        tracks matched in this pair."""
+        objs = list(objects)
+        dt = 0.0 if self._t is None else t - self._t
+        if self._t is not None and dt <= 0:
+            raise FlowdirError(f"times must increase; got {t} after {self._t}")
+        self._t = t
+        for tr in self.live:
+            tr.predict(dt)
+        matched_t, matched_o = self._assign(self.live, objs, dt)
+        for i, j in zip(matched_t, matched_o, strict=True):
+            self.live[i].correct(objs[j], t, dt)
+        hit = set(matched_t)
+        keep: list[Track] = []
+        for i, tr in enumerate(self.live):
+            if i not in hit:
+                tr.misses += 1
+                if not tr.confirmed or tr.misses >= self.max_misses:
+                    if tr.confirmed:
+                        self.finished.append(tr)
+                    continue
+            if not tr.confirmed and tr.hits >= self.min_hits:
+                tr.id, self._next_id = self._next_id, self._next_id + 1
+            keep.append(tr)
+        used = set(matched_o)
+        for j, o in enumerate(objs):
+            if j not in used:
+                nt = Track(o, t, self.trail, self.reference)
+                if self.min_hits <= 1:
+                    nt.id, self._next_id = self._next_id, self._next_id + 1
+                keep.append(nt)
+        self.live = keep
+        return [tr for tr in self.live if tr.confirmed and tr.misses == 0]
+
+    def finish(self) -> list[Track]:
+        """End every live track; returns all confirmed tracks."""
+        self.finished.extend(t for t in self.live if t.confirmed)
+        self.live = []
+        return self.tracks
+
+    def against(
+        self, *, center: float, tolerance: float, alert_after: float, hysteresis: float = 5.0
+    ) -> list[Track]:
+        """Live confirmed tracks that have moved against ``center ± tolerance`` (deg,
+        reference) for at least ``alert_after`` seconds (see :meth:`Track.against`)."""
+        return [
+            tr
+            for tr in self.live
+            if tr.confirmed
+            and tr.against(
+                center=center, tolerance=tolerance, alert_after=alert_after, hysteresis=hysteresis
+            )
+        ]
+
+    def _assign(
+        self, tracks: list[Track], objs: list[MovingObject], dt: float
+    ) -> tuple[list[int], list[int]]:
+        if not tracks or not objs:
+            return [], []
+        cost = np.full((len(tracks), len(objs)), _BIG)
+        for i, tr in enumerate(tracks):
+            px, py = tr.position
+            bx, by, bw, bh = tr.box
+            tvx, tvy = tr.velocity
+            gate = max(self.gate_px, 0.75 * max(bw, bh))
+            for j, o in enumerate(objs):
+                iou = _iou((bx, by, bw, bh), o.box)
+                dist = math.hypot(o.centroid[0] - px, o.centroid[1] - py) / gate
+                dv = math.hypot(o.vx - tvx, o.vy - tvy) * dt / gate
+                opposite = (
+                    o.vx * tvx + o.vy * tvy < 0 and min(o.speed, math.hypot(tvx, tvy)) * dt > 0.5
+                )
+                if (dist > 1 and iou == 0) or opposite:
+                    continue
+                cost[i, j] = self.iou_weight * (1 - iou) + (1 - self.iou_weight) * min(dist, 1) + dv
+        rows, cols = linear_sum_assignment(cost)
+        ok = cost[rows, cols] < _BIG
+        return rows[ok].tolist(), cols[ok].tolist()
+
+
+def _iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    ax, ay, aw, ah = a
+    bx, by, bw, bh = b
+    iw = min(ax + aw, bx + bw) - max(ax, bx)
+    ih = min(ay + ah, by + bh) - max(ay, by)
+    if iw <= 0 or ih <= 0:
+        return 0.0
+    inter = iw * ih
+    return inter / (aw * ah + bw * bh - inter)

@@ -1,0 +1,204 @@
+"""Moving objects, tracks and counting lines against a synthetic H.264 scene with exact truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowdir.estimators import estimate
+from flowdir.field import FlowField
+from flowdir.motion import FlowdirError
+from flowdir.objects import CountingLine, LineCounter, Tracker, segment
+from flowdir.objects.synthetic import ObjectScene, read_gray, score
+
+SCENE = ObjectScene.standard()
+LINES = ObjectScene.standard_lines()
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return SCENE.frames()
+
+
+def _run(tmp_path, frames, crf):
+    from flowdir.objects.synthetic import write_clip
+
+    path = write_clip(tmp_path / f"scene{crf}.mp4", frames, SCENE.times(), crf=crf)
+    gray, times = read_gray(path)
+    assert len(gray) == SCENE.n
+    tracker, counter = Tracker(), LineCounter(LINES)
+    dets, tracked = [], []
+    for k in range(len(gray) - 1):
+        flow = estimate(gray[k], gray[k + 1], method="fast", dt=times[k + 1] - times[k])
+        objs = segment(flow, frames=(gray[k], gray[k + 1]))
+        live = tracker.update(objs, t=times[k])
+        counter.update(live, t=times[k])
+        dets.append(objs)
+        tracked.append(live)
+    counts = {ln.name: counter.counts(ln.name) for ln in LINES}
+    return score(SCENE, dets, tracked, counts, LINES), counter, tracker
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, frames):
+    tmp = tmp_path_factory.mktemp("objects")
+    return {crf: _run(tmp, frames, crf) for crf in (23, 35)}
+
+
+@pytest.mark.parametrize("crf", [23, 35])
+def test_directions_and_speeds_against_truth(runs, crf):
+    r = runs[crf][0]
+    assert set(r["direction_err"]) == {1, 2, 3, 4}, "every object is found"
+    assert r["missed"] <= 0.02 * r["object_pairs"]
+    for i, e in r["direction_err"].items():
+        assert e <= 2.0, f"object {i}: median direction error {e:.2f}°"
+    if crf == 23:
+        for i, e in r["speed_err"].items():
+            assert e <= 0.03, f"object {i}: median speed error {e:.1%}"
+    else:
+        # CRF 35 blurs and quantises the motion of the slow object (4: 1.5 px/frame)
+        # by ~5 % (a bias, not noise: its track's median is off as much); the
+        # others keep their track speed within 3 %.
+        for i, e in r["track_speed_err"].items():
+            assert e <= (0.08 if i == 4 else 0.03), f"object {i}: track speed error {e:.1%}"
+    for i, e in r["track_direction_err"].items():
+        assert e <= 2.0, f"object {i}: track direction error {e:.2f}°"
+
+
+@pytest.mark.parametrize("crf", [23, 35])
+def test_counts_exact_and_ids_stable(runs, crf):
+    r, counter, tracker = runs[crf]
+    assert r["counts"] == r["true_counts"] == {"V": [1, 1], "H": [1, 1]}
+    assert r["switches_per_100"] <= 1.0
+    assert [t.id for t in tracker.tracks][:4] == [1, 2, 3, 4]
+    s = counter.summary()
+    assert s[0]["crossings"] == [
+        {"heading_deg": 0.0, "count": 1},
+        {"heading_deg": 180.0, "count": 1},
+    ]
+    # crossing times within two pairs of the truth
+    true = {(c["line"], c["heading"]): c["time"] for c in SCENE.crossings(LINES)}
+    for c in counter.crossings:
+        assert abs(c.time - true[(c.line, c.heading)]) <= 2 / SCENE.fps
+
+
+def test_side_by_side_opposite_objects_are_two(tmp_path, frames, runs):
+    # frame 28: objects 1 (→) and 2 (←) pass each other 6 px apart
+    from flowdir.objects.synthetic import write_clip
+
+    k = 28
+    path = write_clip(tmp_path / "pass.mp4", frames[k : k + 2], [0.0, 0.04], crf=23)
+    (g0, g1), _ = read_gray(path)
+    objs = segment(estimate(g0, g1, method="fast", dt=0.04), frames=(g0, g1))
+    lane = [o for o in objs if 50 < o.centroid[1] < 120]
+    assert len(lane) == 2
+    dirs = sorted(round(o.direction) for o in lane)
+    assert abs(dirs[0]) <= 2 and abs(abs(dirs[1]) - 180) <= 2
+
+
+def test_split_needs_disagreeing_directions():
+    dx = np.zeros((64, 64), np.float32)
+    dy = np.zeros_like(dx)
+    dx[8:24, 8:40], dx[24:40, 8:40] = 3.0, -3.0  # touching bands, opposite ways
+    two = segment(FlowField(dx, dy, dt=0.04), floor=1.0, min_area=100)
+    assert sorted(round(o.direction) for o in two) == [0, 180]
+    dx[24:40, 8:40], dy[24:40, 8:40] = 2.9, 0.6  # 12° apart: one object (a car and its shadow)
+    one = segment(FlowField(dx, dy, dt=0.04), floor=1.0, min_area=100)
+    assert len(one) == 1 and one[0].area == 32 * 32
+
+
+def test_min_area_and_min_speed():
+    dx = np.zeros((64, 64), np.float32)
+    dx[8:16, 8:16] = 2.0  # 64 px²
+    dx[32:56, 8:40] = 0.8  # 768 px², 20 px/s
+    f = FlowField(dx, np.zeros_like(dx), dt=0.04)
+    objs = segment(f, floor=0.5, min_area=100)
+    assert [o.area for o in objs] == [768.0]
+    assert segment(f, floor=0.5, min_area=100, min_speed=30.0) == []
+
+
+def test_line_headings():
+    assert CountingLine("V", 100, 0, 100, 200).headings() == (0.0, 180.0)
+    assert CountingLine("H", 0, 216, 767, 216).headings() == (90.0, -90.0)
+    assert CountingLine("H", 0, 216, 767, 216).headings(reference="up-cw") == (0.0, 180.0)
+
+
+def test_jitter_across_line_counts_once():
+    line = CountingLine("V", 50, 0, 50, 100)
+    c = LineCounter([line], settle=2)
+    xs = [30, 40, 48, 52, 47, 53, 49, 55, 60, 70]  # jitters across the line, then leaves
+    for k, x in enumerate(xs):
+        c.update([(7, (x, 50.0))], t=k * 0.1)
+    assert c.counts("V") == (1, 0)
+    one = LineCounter([line], settle=1)  # counting every sign change would give 3 + 2
+    for k, x in enumerate(xs):
+        one.update([(7, (x, 50.0))], t=k * 0.1)
+    assert one.counts("V") == (1, 1)  # still once per heading
+
+
+def test_passing_beside_the_segment_does_not_count():
+    c = LineCounter([CountingLine("S", 50, 0, 50, 40)])
+    for k, x in enumerate(range(20, 90, 5)):
+        c.update([(1, (x, 80.0))], t=k * 0.1)  # below the segment's end
+    assert c.counts("S") == (0, 0)
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("L1=0,216,767", ["'L1'", "four numbers"]),
+        ("L2=a,b,c,d", ["'L2'"]),
+        ("0,1,2,3", ["NAME="]),
+        ("P=5,5,5,5", ["'P'", "same point"]),
+    ],
+)
+def test_bad_line_text_is_an_error_naming_it(text, words):
+    with pytest.raises(FlowdirError) as e:
+        CountingLine.parse(text)
+    for w in words:
+        assert w in str(e.value)
+
+
+def test_flux_counts_area_each_way():
+    dx = np.zeros((40, 40), np.float32)
+    dx[10:20, :] = 2.0  # a 10 px band moving right 2 px per pair
+    dx[25:30, :] = -1.0  # a 5 px band moving left
+    f = FlowField(dx, np.zeros_like(dx), dt=0.5)
+    line = CountingLine("V", 20, 0, 20, 39)
+    right, left = line.flux(f, floor=0.5)
+    assert right == pytest.approx(10 * 4.0, rel=0.1) and left == pytest.approx(5 * 2.0, rel=0.2)
+    c = LineCounter([line])
+    c.add_flux(f)
+    assert c.summary()[0]["flux_px2"] == pytest.approx([right * 0.5, left * 0.5])
+
+
+def test_track_against_expected_direction():
+    from flowdir.objects.segment import MovingObject
+
+    def obj(x, vx):
+        return MovingObject(
+            (x - 10, 40, 20, 20),
+            400.0,
+            (x, 50.0),
+            vx,
+            0.0,
+            abs(vx),
+            0.0 if vx > 0 else 180.0,
+            1.0,
+            1.0,
+            0.1,
+            0.1,
+            25,
+            4,
+        )
+
+    tr = Tracker(min_hits=2)
+    for k in range(30):  # 1.2 s moving left at 100 px/s
+        tr.update([obj(200 - 4 * k, -100.0)], t=k * 0.04)
+    assert [t.id for t in tr.against(center=0, tolerance=45, alert_after=1.0)] == [1]
+    assert tr.against(center=0, tolerance=45, alert_after=2.0) == []
+    assert tr.against(center=180, tolerance=45, alert_after=0.5) == []
+    t = tr.tracks[0]
+    assert abs(t.trajectory_direction) == pytest.approx(180.0, abs=1e-6)
+    assert t.flow_direction == pytest.approx(180.0)
+    assert len(t.trail) == 30
