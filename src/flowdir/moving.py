@@ -1,0 +1,537 @@
+"""Which pixels move: motion the frames themselves confirm, not the flow alone.
+
+A dense flow always says something, also on two frames that differ only by
+compression noise: DIS fits a vector to every patch, and on an empty, still scene
+those vectors are noise of 0.1–0.5 px per pair that a flow-only noise floor cannot
+tell from slow motion. This module asks the frames instead. A pixel *moves* when
+
+1. the frames changed there by more than their noise can explain: the residual of
+   the *null hypothesis* (no motion, or only the camera's motion) is large, and
+2. the flow explains that change: warping frame 1 back by the flow removes most of
+   it (the warped residual is much smaller than the null residual), and
+3. the flow differs from the null motion by more than a fraction of a pixel.
+
+Both residuals are local means of |frame1(x + d) − g(frame0(x))| over a small
+window, on half-resolution copies of the frames; ``g`` is a gain and offset fitted
+between the aligned frames, so an auto-exposure step or a keyframe brightness
+pulse changes nothing. The noise is estimated per pair from the frames (a trimmed
+RMS of the residual, robust to H.264's mostly-zero differences), never from the
+flow. :class:`Persistence` then keeps only what holds over consecutive pairs, so
+compression flicker, which does not recur at one place, is dropped.
+
+Whole-frame uniform motion (camera sway, a pan) is *camera* motion: pass it as
+``camera`` (a :class:`flowdir.field.CameraMotion`, a ``(dx, dy)`` translation, or
+``"translation"`` to take the median flow) and only motion relative to it counts.
+Without ``camera`` a panning camera makes every textured pixel move, as it should.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from .field import CameraMotion, FlowField
+from .motion import FlowdirError
+
+__all__ = ["MIN_NOISE", "MotionEvidence", "Persistence", "frame_noise", "motion_mask"]
+
+#: Smallest noise σ (gray levels, of the half-resolution frame difference) ever used.
+#: H.264 leaves most still pixels exactly unchanged (MAD 0); 8-bit rounding alone is
+#: σ ≈ 0.29 per frame, 0.41 for a difference. 0.75 keeps a threshold above that.
+MIN_NOISE = 0.75
+
+# E[x² | |x| ≤ q] for x ~ N(0, 1) with q the 90 % two-sided quantile (1.6449):
+# 1 − 2 q φ(q) / 0.9. The trimmed RMS divided by its root is σ for Gaussian noise.
+_TRIM = 0.9
+_TRIM_Q = 1.6448536269514722
+_TRIM_FACTOR = math.sqrt(
+    1 - 2 * _TRIM_Q * math.exp(-(_TRIM_Q**2) / 2) / math.sqrt(2 * math.pi) / _TRIM
+)
+
+
+@dataclass(frozen=True, eq=False)
+class MotionEvidence:
+    """What :func:`motion_mask` found for one pair of frames.
+
+    Attributes
+    ----------
+    mask : (h, w) bool
+        Moving cells on the evidence grid: cell (i, j) is full-resolution pixel
+        (``step``·j, ``step``·i).
+    step : int
+        Grid step, px of the full frame (2: half resolution).
+    noise : float
+        Frame-difference noise σ used, gray levels (half-resolution frames).
+    share : float
+        Share of (valid) cells that move, 0..1.
+    area : float
+        Moving area in full-resolution px² (cells × step²).
+    gain, offset : float
+        The brightness map frame1 ≈ gain · frame0 + offset fitted to the pair.
+    null_residual, flow_residual : (h, w) float32
+        Local mean |frame1 − frame0| (gray levels) under the null motion and under
+        the flow, both after the brightness map.
+    """
+
+    mask: NDArray[np.bool_]
+    step: int
+    noise: float
+    share: float
+    area: float
+    gain: float
+    offset: float
+    null_residual: NDArray[np.float32]
+    flow_residual: NDArray[np.float32]
+
+    def full_mask(self, shape: tuple[int, int]) -> NDArray[np.bool_]:
+        """The mask at full resolution ``shape`` (nearest cell)."""
+        h, w = shape
+        m = np.repeat(np.repeat(self.mask, self.step, 0), self.step, 1)[:h, :w]
+        if m.shape != (h, w):
+            m = np.pad(m, ((0, h - m.shape[0]), (0, w - m.shape[1])), mode="edge")
+        return m
+
+
+def _gray(name: str, frame: Any) -> NDArray:
+    a = np.asarray(frame)
+    if a.ndim == 3 and a.shape[2] in (3, 4):
+        a = cv2.cvtColor(a.astype(np.uint8) if a.dtype != np.uint8 else a, cv2.COLOR_BGR2GRAY)
+    if a.ndim != 2 or a.size == 0:
+        raise FlowdirError(f"{name} must be a gray (H, W) or BGR (H, W, 3) frame; got {a.shape}")
+    return a if a.dtype == np.uint8 else a.astype(np.float32, copy=False)
+
+
+def _down(img: NDArray, step: int) -> NDArray[np.float32]:
+    """pyrDown ``log2(step)`` times (on uint8 where given: 3× faster), as float32."""
+    while step > 1:
+        img = cv2.pyrDown(img)
+        step //= 2
+    return img.astype(np.float32, copy=False)
+
+
+@functools.lru_cache(maxsize=8)
+def _base(h: int, w: int, k: int = 1) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Cell coordinates of every k-th cell of an h × w grid (read-only, cached)."""
+    x, y = np.meshgrid(np.arange(0, w, k, dtype=np.float32), np.arange(0, h, k, dtype=np.float32))
+    x.flags.writeable = y.flags.writeable = False
+    return x, y
+
+
+def _trimmed_sigma(d: NDArray[np.float32]) -> float:
+    """σ of Gaussian noise from the RMS of the 90 % smallest |d| (movers are the rest)."""
+    a = np.abs(d[::3, ::3] if d.ndim == 2 else d[::3]).ravel()  # every 9th cell is plenty
+    if a.size == 0:
+        return MIN_NOISE
+    k = max(int(_TRIM * a.size) - 1, 0)
+    q = np.partition(a, k)[k]
+    inside = a[a <= q]
+    return float(np.sqrt(np.mean(inside * inside)) / _TRIM_FACTOR)
+
+
+def _fit_gain(f0: NDArray[np.float32], f1: NDArray[np.float32]) -> tuple[float, float]:
+    """Robust least squares f1 ≈ g·f0 + o on a subsample (two passes, outliers out)."""
+    x = f0[::5, ::5].ravel()
+    y = f1[::5, ::5].ravel()
+    keep = np.ones(x.size, bool)
+    g, o = 1.0, 0.0
+    for _ in range(2):
+        xs, ys = x[keep], y[keep]
+        if xs.size < 16:
+            break
+        vx = xs.var()
+        if vx < 1.0:  # a flat frame: only the offset is defined
+            g, o = 1.0, float(np.median(ys - xs))
+        else:
+            g = float(((xs - xs.mean()) * (ys - ys.mean())).mean() / vx)
+            g = min(max(g, 0.5), 2.0)
+            o = float(ys.mean() - g * xs.mean())
+        r = np.abs(y - (g * x + o))
+        keep = r <= max(4.0 * float(r.mean()), 2.0)
+    return g, o
+
+
+def _translation(
+    f0: NDArray[np.float32], f1: NDArray[np.float32], fx: NDArray, fy: NDArray
+) -> tuple[np.float32, np.float32]:
+    """The global translation (cells) frame0 → frame1: the median flow on textured cells,
+    refined by two robust Gauss–Newton steps on the frames themselves.
+
+    The plain median of a DIS flow over a flat car park was off by 0.3 px, enough for
+    every high-contrast static edge to "move" under a camera that sways 0.5 px a pair.
+    """
+    # Every second cell each way (inside a 2-cell margin) is plenty for two unknowns.
+    k = 3
+    inner = (slice(2, -2, k), slice(2, -2, k))
+    a = (f0[2:-2, 3:-1][::k, ::k] - f0[2:-2, 1:-3][::k, ::k]) * np.float32(0.5)
+    b = (f0[3:-1, 2:-2][::k, ::k] - f0[1:-3, 2:-2][::k, ::k]) * np.float32(0.5)
+    a = a.ravel()
+    b = b.ravel()
+    ref = f0[inner].ravel()
+    g2 = a * a + b * b
+    q = int(0.75 * g2.size)
+    strong = g2 >= np.partition(g2, q)[q]
+    tx = float(np.median(fx[inner].ravel()[strong]))
+    ty = float(np.median(fy[inner].ravel()[strong]))
+    bx, by = _base(*f0.shape, 1)
+    px, py = bx[inner], by[inner]
+    for _ in range(2):
+        wf = cv2.remap(
+            f1,
+            px + np.float32(tx),
+            py + np.float32(ty),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        ).ravel()
+        r = wf - ref
+        r -= np.float32(r.mean())  # an offset change is no motion
+        keep = np.abs(r) <= max(3.0 * _trimmed_sigma(r), 1.0)  # movers out
+        ak, bk, rk = a[keep], b[keep], r[keep]
+        m = np.array([[ak @ ak, ak @ bk], [ak @ bk, bk @ bk]], np.float64)
+        if m[0, 0] + m[1, 1] < 1.0:
+            break
+        if np.linalg.cond(m) > 1e6:
+            break
+        # wf(x + δ) ≈ wf + ∇f·δ, and ∇wf ≈ ∇f0 for small residual motion
+        dx, dy = np.linalg.solve(m, -np.array([ak @ rk, bk @ rk], np.float64))
+        tx, ty = tx + float(dx), ty + float(dy)
+        if abs(dx) + abs(dy) < 0.01:
+            break
+    return np.float32(tx), np.float32(ty)
+
+
+def frame_noise(frame0: Any, frame1: Any, *, step: int = 2) -> float:
+    """Robust σ (gray levels) of the pure-noise part of ``frame1 − frame0``.
+
+    Parameters
+    ----------
+    frame0, frame1 : ndarray
+        Two frames of one scene, gray (H, W) or BGR, any numeric dtype (gray levels).
+    step : {1, 2, 4}
+        Judge on frames reduced by this factor (:func:`cv2.pyrDown`), as
+        :func:`motion_mask` does; the σ is that of the reduced difference.
+
+    Returns
+    -------
+    float
+        σ of the difference after a fitted gain/offset, from the RMS of its 90 %
+        smallest values divided by what that gives for unit Gaussian noise (0.79),
+        never below :data:`MIN_NOISE`. Up to 10 % of the frame may move without
+        raising it. H.264 leaves most still pixels exactly equal, where a MAD would
+        read 0; the trimmed RMS still sees the blocks it re-coded.
+
+    References
+    ----------
+    Rousseeuw & Croux (1993), robust scale estimation; the trimmed-variance
+    correction is the truncated-normal second moment.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> a = rng.normal(128, 20, (120, 160))
+    >>> b = a + rng.normal(0, 4, a.shape)
+    >>> 1.0 < frame_noise(a, b, step=1) < 6.0
+    True
+    """
+    f0 = _down(_gray("frame0", frame0), _check_step(step))
+    f1 = _down(_gray("frame1", frame1), step)
+    if f0.shape != f1.shape:
+        raise FlowdirError(f"frames differ in size: {f0.shape} vs {f1.shape}")
+    g, o = _fit_gain(f0, f1)
+    return max(_trimmed_sigma(f1 - (g * f0 + o)), MIN_NOISE)
+
+
+def _check_step(step: int) -> int:
+    if step not in (1, 2, 4):
+        raise FlowdirError(f"step must be 1, 2 or 4; got {step}")
+    return step
+
+
+def _flow_grid(
+    flow: FlowField | NDArray, shape: tuple[int, int], step: int
+) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.bool_] | None]:
+    if isinstance(flow, FlowField):
+        dx, dy, valid = flow.dx, flow.dy, flow.valid
+    else:
+        arr = np.asarray(flow)
+        if arr.ndim != 3 or arr.shape[2] != 2:
+            raise FlowdirError(f"flow must be a FlowField or (H, W, 2); got {arr.shape}")
+        dx, dy, valid = arr[..., 0], arr[..., 1], None
+    h, w = shape
+    sl = (slice(0, h * step, step), slice(0, w * step, step))
+    gx = np.ascontiguousarray(dx[sl], np.float32) / step
+    gy = np.ascontiguousarray(dy[sl], np.float32) / step
+    if gx.shape != (h, w):
+        raise FlowdirError(f"flow of shape {np.shape(dx)} does not fit the frames")
+    return gx, gy, None if valid is None else np.asarray(valid)[sl]
+
+
+def motion_mask(
+    frame0: Any,
+    frame1: Any,
+    flow: FlowField | NDArray,
+    *,
+    noise: float | None = None,
+    camera: CameraMotion | tuple[float, float] | str | None = None,
+    step: int = 2,
+    window: int = 5,
+    threshold: float = 2.0,
+    explained: float = 0.5,
+    min_flow: float = 0.25,
+    grow: int = 2,
+) -> MotionEvidence:
+    """Pixels whose motion the frames confirm: the flow explains a change noise cannot.
+
+    Parameters
+    ----------
+    frame0, frame1 : ndarray
+        The pair the flow was computed on, gray (H, W) or BGR, gray levels.
+    flow : FlowField or (H, W, 2) ndarray
+        Flow from frame0 to frame1, px per pair, image axes (y down), full resolution.
+        Cells the field marks invalid never move.
+    noise : float, optional
+        Frame-difference noise σ (gray levels, on the reduced frames), e.g. a running
+        value from :class:`Persistence`; by default estimated from this pair
+        (the smaller of the null and flow residuals' trimmed σ, see
+        :func:`frame_noise`), never below :data:`MIN_NOISE`.
+    camera : CameraMotion, (dx, dy), "translation" or None
+        The null motion: what the background does. None: a fixed camera (zero
+        motion). A :class:`~flowdir.field.CameraMotion` or a translation in px per
+        pair: only motion relative to it counts. ``"translation"``: the median of the
+        flow, a cheap model of camera sway or a pan.
+    step : {1, 2, 4}
+        Evidence grid step (px of the full frame); 2 (half resolution) matches the
+        ``fast`` preset, whose DIS runs at half resolution.
+    window : int
+        Side (cells, odd) of the box over which residuals are averaged.
+    threshold : float
+        How far (in units of ``noise``) the null residual must exceed the flow
+        residual, and exceed ``noise`` itself.
+    explained : float
+        The flow residual must be below this share of the null residual.
+    min_flow : float
+        Least difference (px per pair, full resolution) between the flow and the null
+        motion.
+    grow : int
+        Cells (3 × 3 steps) by which the mask grows into cells that changed (null
+        residual above ``threshold`` · noise) but that the flow does not explain: the
+        object's border, where DIS (8 × 8 patches at half resolution) blurs the
+        flow edge, and the background it uncovers. Growth starts only from explained
+        cells, so it adds nothing where nothing moves.
+
+    Returns
+    -------
+    MotionEvidence
+        The boolean mask on the ``step`` grid, the noise σ, the moving share and
+        area (px² of the full frame), the fitted gain/offset and both residuals.
+
+    Raises
+    ------
+    FlowdirError
+        Frames of other sizes or a flow that does not fit them, a bad ``step``.
+
+    References
+    ----------
+    The null-versus-warped residual test is the change-detection view of motion
+    segmentation (Aach & Kaup 1995, "Bayesian algorithms for change detection in
+    image sequences"); gain compensation as in Lucas–Kanade with photometric
+    parameters (Baker & Matthews 2004, "Lucas-Kanade 20 years on", §3).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from flowdir.field import FlowField
+    >>> from flowdir import evaluate
+    >>> a = evaluate.texture((96, 128), seed=2)
+    >>> zero = FlowField(np.zeros(a.shape), np.zeros(a.shape))
+    >>> ev = motion_mask(a, a, zero)
+    >>> bool(ev.mask.any()), ev.share, ev.mask.shape
+    (False, 0.0, (48, 64))
+    >>> b = evaluate.fourier_shift(a, 3.0, 0.0)
+    >>> right = FlowField(np.full(a.shape, 3.0), np.zeros(a.shape))
+    >>> motion_mask(a, b, right).share > 0.9
+    True
+    """
+    step = _check_step(step)
+    if window < 1 or window % 2 == 0:
+        raise FlowdirError(f"window must be an odd number of cells ≥ 1; got {window}")
+    g0, g1 = _gray("frame0", frame0), _gray("frame1", frame1)
+    if g0.shape != g1.shape:
+        raise FlowdirError(f"frames differ in size: {g0.shape} vs {g1.shape}")
+    f0, f1 = _down(g0, step), _down(g1, step)
+    h, w = f0.shape
+    fx, fy, valid = _flow_grid(flow, (h, w), step)
+
+    if camera is None:
+        cx = cy = None
+    elif isinstance(camera, CameraMotion):
+        cx, cy = camera.flow(np.shape(g0), step)
+        cx, cy = cx[:h, :w] / step, cy[:h, :w] / step
+    elif isinstance(camera, str):
+        if camera != "translation":
+            raise FlowdirError(
+                f"camera must be a CameraMotion, (dx, dy), 'translation' or None; got {camera!r}"
+            )
+        cx, cy = _translation(f0, f1, fx, fy)
+    else:
+        tx, ty = camera
+        cx, cy = np.float32(tx / step), np.float32(ty / step)
+
+    bx, by = _base(h, w, 1)
+
+    def warp(ux: Any, uy: Any) -> NDArray[np.float32]:
+        return cv2.remap(f1, bx + ux, by + uy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    warped = warp(fx, fy)
+    null = f1 if cx is None else warp(cx, cy)
+    # The brightness map from whichever hypothesis aligns the frames better: fitted to
+    # the flow's warp alone, a junk flow would make a still pair's map (and so every
+    # residual) wrong; fitted to the null alone, a pan would.
+    best = None
+    for g_, o_ in {_fit_gain(f0, warped), _fit_gain(f0, null)}:
+        ref_ = f0 * np.float32(g_) + np.float32(o_)
+        dn, df = null - ref_, warped - ref_
+        sn, sf = _trimmed_sigma(dn), _trimmed_sigma(df)
+        if best is None or min(sn, sf) < best[0]:
+            best = (min(sn, sf), g_, o_, dn, df)
+    est, gain, offset, d_null, d_flow = best
+    if noise is None:
+        noise = est
+    sigma = max(float(noise), MIN_NOISE)
+
+    box = (window, window)
+    r_null = cv2.blur(np.abs(d_null), box)
+    r_flow = cv2.blur(np.abs(d_flow), box)
+    t = np.float32(threshold * sigma)
+    ux = fx if cx is None else fx - cx
+    uy = fy if cy is None else fy - cy
+    mf = np.float32(min_flow / step)
+    mask = (
+        (r_null - r_flow > t)
+        & (r_flow < np.float32(explained) * r_null)
+        & (ux * ux + uy * uy > mf * mf)
+    )
+    if grow > 0 and mask.any():
+        changed = r_null > t
+        kernel = np.ones((3, 3), np.uint8)
+        m8 = mask.view(np.uint8)
+        for _ in range(grow):
+            m8 = cv2.dilate(m8, kernel) & changed.view(np.uint8)
+        mask = m8.astype(bool)
+    if valid is not None:
+        mask &= valid
+        n = max(int(valid.sum()), 1)
+    else:
+        n = mask.size
+    moving = int(np.count_nonzero(mask))
+    return MotionEvidence(
+        mask=mask,
+        step=step,
+        noise=sigma,
+        share=moving / n,
+        area=float(moving * step * step),
+        gain=gain,
+        offset=offset,
+        null_residual=r_null,
+        flow_residual=r_flow,
+    )
+
+
+class Persistence:
+    """Keeps moving cells that also moved, nearby, in the previous pairs.
+
+    Compression flicker and one-pair glitches (a keyframe, a dropped frame) do not
+    recur at one place; a moving object does, displaced by at most its speed. A cell
+    survives pair t when it moves now and, for each of the ``pairs − 1`` previous
+    pairs j, some cell within ``j · reach`` cells moved then. The first
+    ``pairs − 1`` pairs of any motion are therefore not reported (latency).
+
+    The per-pair verdict :attr:`moving` is True when the kept area reaches
+    ``min_area`` px² of the full frame. The class also keeps a running noise σ
+    (median of the last ``pairs``·4 per-pair values) for callers that want it.
+
+    Parameters
+    ----------
+    pairs : int
+        Consecutive pairs a motion must hold (1: no persistence).
+    reach : int
+        Cells (on the evidence grid) an object may move per pair and still count as
+        the same motion; 4 cells at step 2 is 8 px per pair.
+    min_area : float
+        Least kept area (full-resolution px²) for the pair to count as moving: 100
+        px² is a 10 × 10 px patch, a third of a 20 px wide object, four times an
+        H.264 chroma block's footprint at half resolution.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> gate = Persistence(pairs=2)
+    >>> class E:  # any object with .mask, .step, .noise works
+    ...     def __init__(self, m): self.mask, self.step, self.noise = m, 2, 1.0
+    >>> blip = np.zeros((30, 40), bool); blip[10:20, 10:20] = True
+    >>> bool(gate.update(E(blip)).any()), gate.moving   # first pair: not yet
+    (False, False)
+    >>> bool(gate.update(E(np.roll(blip, 2, 1))).sum() > 50), gate.moving
+    (True, True)
+    >>> bool(gate.update(E(np.zeros_like(blip))).any()), gate.moving
+    (False, False)
+    """
+
+    def __init__(self, *, pairs: int = 2, reach: int = 4, min_area: float = 100.0) -> None:
+        if pairs < 1:
+            raise FlowdirError(f"pairs must be ≥ 1; got {pairs}")
+        if reach < 0:
+            raise FlowdirError(f"reach must be ≥ 0 cells; got {reach}")
+        self.pairs, self.reach, self.min_area = pairs, reach, float(min_area)
+        self._history: deque[NDArray[np.bool_]] = deque(maxlen=max(pairs - 1, 1))
+        self._noise: deque[float] = deque(maxlen=4 * pairs)
+        self.kept: NDArray[np.bool_] | None = None
+        self.area = 0.0
+        self.moving = False
+
+    @property
+    def noise(self) -> float | None:
+        """Median of the recent per-pair noise σ (gray levels), None before any pair."""
+        return float(np.median(self._noise)) if self._noise else None
+
+    def reset(self) -> None:
+        """Forget the history (a cut, a seek)."""
+        self._history.clear()
+        self._noise.clear()
+        self.kept, self.area, self.moving = None, 0.0, False
+
+    def update(self, evidence: MotionEvidence) -> NDArray[np.bool_]:
+        """Add one pair's evidence; returns the kept mask (same grid) and sets
+        :attr:`kept`, :attr:`area` (px² of the full frame) and :attr:`moving`."""
+        raw = np.asarray(evidence.mask, bool)
+        self._noise.append(float(evidence.noise))
+        kept = raw.copy()
+        if self.pairs > 1:
+            if len(self._history) < self.pairs - 1 or any(
+                m.shape != raw.shape for m in self._history
+            ):
+                kept[:] = False
+            else:
+                for j, past in enumerate(reversed(self._history), start=1):
+                    if not kept.any():
+                        break
+                    r = j * self.reach
+                    near = (
+                        cv2.dilate(past.view(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+                        if r
+                        else past.view(np.uint8)
+                    )
+                    kept &= near.astype(bool)
+            self._history.append(raw)
+        step = int(getattr(evidence, "step", 1))
+        self.kept = kept
+        self.area = float(np.count_nonzero(kept) * step * step)
+        self.moving = self.area >= self.min_area
+        return kept

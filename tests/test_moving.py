@@ -1,0 +1,194 @@
+"""flowdir.moving: a pixel moves only when the frames say so (synthetic truths, H.264)."""
+
+from __future__ import annotations
+
+import itertools
+
+import av
+import numpy as np
+import pytest
+from _clips import write_clip
+
+from flowdir.estimators import estimate
+from flowdir.evaluate import Texture, fourier_shift, texture
+from flowdir.field import CameraMotion, FlowField
+from flowdir.motion import FlowdirError
+from flowdir.moving import MIN_NOISE, Persistence, frame_noise, motion_mask
+
+SHAPE = (120, 160)
+STILL_SHARE = 0.002  # a "still" pair: fewer than 0.2 % of cells move
+
+
+def decoded(path):
+    with av.open(str(path)) as c:
+        return [f.to_ndarray(format="gray") for f in c.decode(video=0)]
+
+
+def u8(img):
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def shares(frames, **kw):
+    out = []
+    for a, b in itertools.pairwise(frames):
+        out.append(motion_mask(a, b, estimate(a, b, method="fast"), **kw).share)
+    return np.array(out)
+
+
+def test_identical_frames_nothing_moves():
+    a = u8(texture(SHAPE, seed=4))
+    rng = np.random.default_rng(0)
+    junk = FlowField(rng.normal(0, 3, SHAPE), rng.normal(0, 3, SHAPE))  # flow says "moves"
+    for flow in (estimate(a, a, method="fast"), junk):
+        ev = motion_mask(a, a, flow)
+        assert not ev.mask.any()
+        assert ev.share == 0.0 and ev.area == 0.0
+        assert ev.noise == MIN_NOISE
+
+
+@pytest.mark.parametrize("crf", [18, 23, 28, 35])
+def test_h264_still_scene_is_still(tmp_path, crf):
+    rng = np.random.default_rng(crf)
+    bg = texture(SHAPE, seed=crf)
+    frames = [bg + rng.normal(0, 2.0, SHAPE) for _ in range(15)]
+    dec = decoded(write_clip(tmp_path / "still.mp4", frames, [k / 25 for k in range(15)], crf=crf))
+    s = shares(dec)
+    assert np.mean(s < STILL_SHARE) >= 0.98, s
+
+
+def test_gain_change_is_not_motion():
+    rng = np.random.default_rng(1)
+    a = texture(SHAPE, seed=5)
+    f0 = u8(a + rng.normal(0, 1.0, SHAPE))
+    for g, o in [(0.8, 0.0), (1.2, -20.0), (1.0, 15.0)]:
+        f1 = u8(g * a + o + rng.normal(0, 1.0, SHAPE))
+        ev = motion_mask(f0, f1, estimate(f0, f1, method="fast"))
+        assert ev.share < STILL_SHARE, (g, o, ev.share)
+        assert abs(ev.gain - g) < 0.03
+
+
+def _object_clip(tmp_path, crf=23, v=(3.0, 0.0), n=8, size=40):
+    h, w = SHAPE
+    bg = Texture.random(7, std=30.0)
+    fg = Texture.random(8, mean=150.0, std=40.0)
+    yy, xx = np.mgrid[0:h, 0:w]
+    rng = np.random.default_rng(2)
+    frames, boxes = [], []
+    for k in range(n):
+        cx, cy = 50 + v[0] * k, 60 + v[1] * k
+        box = (np.abs(xx - cx) < size / 2) & (np.abs(yy - cy) < size / 2)
+        img = np.where(box, fg.render(SHAPE, offset=(-v[0] * k, -v[1] * k)), bg.render(SHAPE))
+        frames.append(img + rng.normal(0, 1.5, SHAPE))
+        boxes.append(box)
+    dec = decoded(write_clip(tmp_path / "obj.mp4", frames, [k / 25 for k in range(n)], crf=crf))
+    return dec, boxes
+
+
+def _dilate(m, r):
+    import cv2
+
+    return cv2.dilate(m.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(bool)
+
+
+def test_moving_object_moves_background_does_not(tmp_path):
+    dec, boxes = _object_clip(tmp_path)
+    gate = Persistence(pairs=2)
+    for k in range(len(dec) - 1):
+        a, b = dec[k], dec[k + 1]
+        ev = motion_mask(a, b, estimate(a, b, method="fast"))
+        kept = gate.update(ev)
+        full = ev.full_mask(SHAPE)
+        obj = boxes[k]
+        assert full[obj].mean() >= 0.90, (k, full[obj].mean())
+        # The background away from the object (the box averages residuals over 10 px,
+        # and the strip the object covers next is occluded, not explained):
+        far = ~_dilate(obj, 10)
+        assert full[far].mean() <= 0.01, (k, full[far].mean())
+        if k >= 1:
+            assert gate.moving and kept.any()
+
+
+def test_object_below_noise_is_not_found_when_frames_do_not_change():
+    # A flat (textureless) object carries no evidence of its motion: the frames do not
+    # change inside it, so it must not be claimed, whatever the flow says.
+    a = u8(np.full(SHAPE, 100.0))
+    flow = FlowField(np.full(SHAPE, 3.0), np.zeros(SHAPE))
+    assert not motion_mask(a, a.copy(), flow).mask.any()
+
+
+def test_whole_frame_pan_everything_moves_unless_it_is_the_camera():
+    a = texture(SHAPE, seed=9)
+    rng = np.random.default_rng(3)
+    f0 = u8(a + rng.normal(0, 1.0, SHAPE))
+    f1 = u8(fourier_shift(a, -2.0, 1.0) + rng.normal(0, 1.0, SHAPE))
+    flow = estimate(f0, f1, method="fast")
+    assert motion_mask(f0, f1, flow).share >= 0.9
+    assert motion_mask(f0, f1, flow, camera="translation").share < STILL_SHARE
+    assert motion_mask(f0, f1, flow, camera=(-2.0, 1.0)).share < STILL_SHARE
+    cam = CameraMotion("affine", [[1, 0, -2.0], [0, 1, 1.0], [0, 0, 1]], -2.0, 1.0, 2.2, 0, 0, 1, 1)
+    assert motion_mask(f0, f1, flow, camera=cam).share < STILL_SHARE
+    # and a wrong camera model leaves the motion relative to it
+    assert motion_mask(f0, f1, flow, camera=(2.0, 0.0)).share >= 0.5
+
+
+def test_subpixel_drift_is_camera_motion(tmp_path):
+    tex = Texture.random(11, std=35.0)
+    rng = np.random.default_rng(4)
+    frames = [
+        tex.render(SHAPE, offset=(0.3 * k, 0.1 * k)) + rng.normal(0, 1.5, SHAPE) for k in range(8)
+    ]
+    dec = decoded(write_clip(tmp_path / "drift.mp4", frames, [k / 25 for k in range(8)], crf=23))
+    assert np.all(shares(dec, camera="translation") < STILL_SHARE)
+
+
+def test_frame_noise_recovers_gaussian_sigma():
+    rng = np.random.default_rng(5)
+    a = rng.normal(128, 20, (240, 320))
+    for s in (2.0, 4.0, 8.0):
+        b = 0.9 * a + 5 + rng.normal(0, s, a.shape)  # gain and offset do not count
+        est = frame_noise(a, b, step=1)
+        assert abs(est - s) < 0.1 * s, (s, est)
+    assert frame_noise(a, a) == MIN_NOISE
+
+
+def test_frame_noise_ignores_a_moving_minority():
+    rng = np.random.default_rng(6)
+    a = rng.normal(128, 20, (240, 320))
+    b = a + rng.normal(0, 3.0, a.shape)
+    b[:40, :80] = rng.normal(128, 20, (40, 80))  # 4 % of the frame changes wholesale
+    assert abs(frame_noise(a, b, step=1) - 3.0) < 0.5
+
+
+def test_persistence_drops_flicker_keeps_motion():
+    class Ev:
+        def __init__(self, m):
+            self.mask, self.step, self.noise = m, 2, 1.0
+
+    rng = np.random.default_rng(7)
+    gate = Persistence(pairs=2, reach=2, min_area=100)
+    for _ in range(50):  # random isolated blips, never twice near one place
+        m = np.zeros((60, 80), bool)
+        m[rng.integers(0, 60, 3), rng.integers(0, 80, 3)] = True
+        gate.update(Ev(_dilate(m, 1)))
+        # blips may land near last pair's by chance, but never add up to an object
+        assert not gate.moving
+    obj = np.zeros((60, 80), bool)
+    obj[20:30, 10:20] = True
+    gate.reset()
+    assert not gate.update(Ev(obj)).any()
+    for k in range(1, 5):
+        gate.update(Ev(np.roll(obj, 2 * k, axis=1)))
+        assert gate.moving and gate.area >= 100
+
+
+def test_bad_inputs_raise():
+    a = u8(texture(SHAPE, seed=1))
+    flow = estimate(a, a, method="fast")
+    with pytest.raises(FlowdirError):
+        motion_mask(a, a[:, :100], flow)
+    with pytest.raises(FlowdirError):
+        motion_mask(a, a, flow, step=3)
+    with pytest.raises(FlowdirError):
+        motion_mask(a, a, flow, camera="zoom")
+    with pytest.raises(FlowdirError):
+        motion_mask(a, a, np.zeros((10, 10, 2)))
