@@ -126,7 +126,7 @@ def _base(h: int, w: int, k: int = 1) -> tuple[NDArray[np.float32], NDArray[np.f
 
 def _trimmed_sigma(d: NDArray[np.float32]) -> float:
     """σ of Gaussian noise from the RMS of the 90 % smallest |d| (movers are the rest)."""
-    a = np.abs(d[::3, ::3] if d.ndim == 2 else d[::3]).ravel()  # every 9th cell is plenty
+    a = np.abs(d[::4, ::4] if d.ndim == 2 else d[::4]).ravel()  # every 16th cell is plenty
     if a.size == 0:
         return MIN_NOISE
     k = max(int(_TRIM * a.size) - 1, 0)
@@ -394,13 +394,18 @@ def motion_mask(
     # The brightness map from whichever hypothesis aligns the frames better: fitted to
     # the flow's warp alone, a junk flow would make a still pair's map (and so every
     # residual) wrong; fitted to the null alone, a pan would.
+    # A null residual already at the noise floor (the common still pair) settles it.
     best = None
-    for g_, o_ in {_fit_gain(f0, warped), _fit_gain(f0, null)}:
+    for align in (null, warped):
+        g_, o_ = _fit_gain(f0, align)
         ref_ = f0 * np.float32(g_) + np.float32(o_)
         dn, df = null - ref_, warped - ref_
-        sn, sf = _trimmed_sigma(dn), _trimmed_sigma(df)
-        if best is None or min(sn, sf) < best[0]:
-            best = (min(sn, sf), g_, o_, dn, df)
+        sn = _trimmed_sigma(dn)
+        s_ = sn if sn <= MIN_NOISE else min(sn, _trimmed_sigma(df))
+        if best is None or s_ < best[0]:
+            best = (s_, g_, o_, dn, df)
+        if s_ <= MIN_NOISE:
+            break
     est, gain, offset, d_null, d_flow = best
     if noise is None:
         noise = est
