@@ -9,7 +9,8 @@ The main entry points, imported on first use (so the calculator starts fast):
 * :func:`compute` — the calculator (:mod:`flowdir.motion`);
 * :func:`estimate` — optical flow between two frames → :class:`FlowField`;
 * :func:`analyze_pair` — two frames → dominant direction, speed, camera motion;
-* :func:`track`, :func:`analyze_video` — direction and speed over a video.
+* :func:`track`, :func:`analyze_video` — direction and speed over a video, with its
+  options in one :class:`AnalysisOptions`.
 """
 
 from __future__ import annotations
@@ -19,8 +20,10 @@ from typing import Any
 from .motion import FlowdirError, compute
 
 __all__ = [
+    "AnalysisOptions",
     "FlowField",
     "FlowdirError",
+    "OptionError",
     "analyze_pair",
     "analyze_video",
     "compute",
@@ -34,6 +37,8 @@ _LAZY = {
     "FlowField": ("flowdir.field", "FlowField"),
     "track": ("flowdir.video", "track"),
     "analyze_video": ("flowdir.video", "analyze_video"),
+    "AnalysisOptions": ("flowdir.video", "AnalysisOptions"),
+    "OptionError": ("flowdir.video", "OptionError"),
 }
 
 

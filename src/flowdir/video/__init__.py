@@ -4,6 +4,8 @@ One module per job:
 
 * :mod:`~flowdir.video.sources` — frames with true timestamps from files, image
   sequences and cameras (:func:`open_source`);
+* :mod:`~flowdir.video.options` — :class:`AnalysisOptions`, every option of an analysis,
+  validated, with the text forms the CLI, web and batch share;
 * :mod:`~flowdir.video.pipeline` — the streaming pipeline (:func:`track`), the whole
   job (:func:`analyze_video`) and :func:`replay` of stored rows;
 * :mod:`~flowdir.video.temporal` — expected direction, alerts and smoothing across pairs;
@@ -17,6 +19,7 @@ from __future__ import annotations
 # Besides __all__, the names other code imports from here (explicit re-exports): the
 # row and event schemas, the image suffixes, the source classes and the temporal state.
 from .memory import keep_freed_memory as keep_freed_memory
+from .options import AnalysisOptions, OptionError
 from .pipeline import STATS_SAMPLES as STATS_SAMPLES
 from .pipeline import ProgressFn as ProgressFn
 from .pipeline import analyze_video, replay, track
@@ -34,8 +37,10 @@ from .temporal import Temporal as Temporal
 
 __all__ = [
     "AlertTracker",
+    "AnalysisOptions",
     "Expectation",
     "Frame",
+    "OptionError",
     "PairResult",
     "SourceInfo",
     "StreamProblem",

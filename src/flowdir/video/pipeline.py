@@ -23,9 +23,10 @@ from typing import Any
 import cv2
 
 from .._results import RowWriter, write_rows
-from ..field import FlowField, FlowStats, Region, grid_regions
+from ..field import FlowField, FlowStats, grid_regions
 from ..motion import FlowdirError
 from .annotate import AnnotatedWriter
+from .options import AnalysisOptions, resolve
 from .results import (
     EVENT_COLUMNS,
     ROW_COLUMNS,
@@ -112,67 +113,33 @@ def replay(
 
 def track(
     source: str | int | Path | _Source,
+    options: AnalysisOptions | None = None,
     *,
-    method: str = "fast",
-    reference: str = "right-ccw",
-    regions: Sequence[Region] = (),
-    grid: tuple[int, int] | None = None,
-    expect: Expectation | dict[str, Expectation] | None = None,
-    camera: str | None = "affine",
-    noise_floor: float | None = None,
-    compensate: bool = False,
-    smooth: int = 5,
-    stats_step: int | None = None,
-    workers: int | None = None,
     keep_flow: bool = False,
-    fps: float | None = None,
-    start: float | None = None,
-    end: float | None = None,
-    step: int = 1,
-    scale: float | None = None,
-    max_frames: int | None = None,
     color: bool = False,
     problems: list[StreamProblem] | None = None,
     alert_trackers: dict[str, AlertTracker] | None = None,
-    **params: Any,
+    **kwargs: Any,
 ) -> Iterator[PairResult]:
     """Direction and speed for each pair of consecutive frames of a video, streaming.
 
     Parameters
     ----------
     source : str, int, Path or an opened source
-        See :func:`open_source`.
-    method : str
-        Flow method or preset (see ``flowdir methods``); ``params`` go to it.
-    reference : str
-        Reference for every direction (see :mod:`flowdir.motion`).
-    regions : sequence of Region
-        Also give statistics per region (pixel coordinates of the decoded frames).
-    grid : (rows, cols), optional
-        Also give statistics per grid cell (scopes ``r0c0`` …).
-    expect : Expectation or {scope: Expectation}, optional
-        Expected direction: one for the whole frame (scope ``"frame"``) and every
-        region, or one per scope.
-    camera : {"affine", "homography"} or None
-        Fit the global (camera) motion and report object motion apart from it.
-    compensate : bool
-        Judge the expected direction on the object motion (camera motion removed)
-        instead of the raw motion: for a moving camera. With a still camera and
-        motion filling the frame (a river), leave it off: the fit would take the
-        motion for a camera pan.
-    noise_floor : float, optional
-        Still below this displacement (px); default chosen per pair from the flow.
-    smooth : int
-        Pairs in the causal circular moving mean of the direction (1 = off).
-    stats_step : int, optional
-        Statistics use every ``stats_step``-th pixel in each direction (default:
-        about ``STATS_SAMPLES`` samples); the flow itself is computed in full.
-    workers : int, optional
-        Pairs computed at once (default: one per core).
+        See :func:`open_source` (an opened source keeps its own range options).
+    options : AnalysisOptions, optional
+        What to read, how to analyse, what to report (see :class:`AnalysisOptions`:
+        method, params, reference, regions, grid, expect, camera, compensate,
+        noise_floor, smooth, stats_step, workers, fps, start, end, step, scale,
+        max_frames …).
+    **kwargs
+        Option fields, as keywords (``method="fast", expect=…``): they build the
+        options, or replace those fields of ``options``. Any other keyword is a
+        parameter of the method (added to ``params``).
     keep_flow : bool
         Attach each pair's FlowField and frames to its result (annotated video).
-    fps, start, end, step, scale, max_frames, color
-        See :func:`open_source`.
+    color : bool
+        Also decode RGB (see :func:`open_source`).
     problems : list, optional
         Receives a :class:`StreamProblem` if the source breaks off mid-stream; the
         results up to there have been yielded. Without it the problem is raised.
@@ -182,7 +149,17 @@ def track(
     Yields
     ------
     PairResult
+
+    Raises
+    ------
+    OptionError
+        A bad option (``.field`` names it), on the first ``next()``.
     """
+    o = resolve(options, kwargs)
+    method, params, reference, camera = o.method, dict(o.params), o.reference, o.camera
+    regions, grid, expect, compensate = o.regions, o.grid, o.expect, o.compensate
+    noise_floor, smooth, stats_step, workers = o.noise_floor, o.smooth, o.stats_step, o.workers
+    fps, start, end, step, scale, max_frames = o.fps, o.start, o.end, o.step, o.scale, o.max_frames
     from ..estimators import estimate
 
     src = (
@@ -297,16 +274,16 @@ def track(
 
 def analyze_video(
     source: str | int | Path,
+    options: AnalysisOptions | None = None,
     *,
     out: str | Path | None = None,
     events: str | Path | None = None,
     annotate: str | Path | None = None,
     plot: str | Path | None = None,
-    m_per_px: float | None = None,
     keep_rows: bool = True,
     progress: ProgressFn | None = None,
     cancel: threading.Event | None = None,
-    **options: Any,
+    **kwargs: Any,
 ) -> VideoResult:
     """Analyse a whole video: per-pair rows, alerts, a summary, files.
 
@@ -314,6 +291,9 @@ def analyze_video(
     ----------
     source : str, int or Path
         See :func:`open_source`.
+    options : AnalysisOptions, optional
+        What to read, how to analyse, what to report (``m_per_px`` adds m/s and
+        km/h to the rows and the summary).
     out : path, optional
         Per-pair rows as ``.csv``, ``.jsonl`` or ``.parquet`` (written as they come).
     events : path, optional
@@ -322,8 +302,6 @@ def analyze_video(
         A video (``.mp4``) with arrows and a compass drawn on every pair's first frame.
     plot : path, optional
         A PNG timeline of direction and speed with alerts shaded.
-    m_per_px : float, optional
-        Metres per pixel: adds m/s and km/h to the rows.
     keep_rows : bool
         Keep every row in memory for ``VideoResult.rows`` (off for very long inputs
         when only files are wanted; memory then stays bounded).
@@ -331,26 +309,33 @@ def analyze_video(
         ``progress(pairs_done, pairs_expected_or_None)`` after each pair.
     cancel : threading.Event, optional
         Set it to stop early; what was computed is kept (``summary["stopped"]``).
-    **options
-        Passed to :func:`track` (method, reference, regions, grid, expect, camera,
-        noise_floor, smooth, fps, start, end, step, scale, max_frames, params).
+    **kwargs
+        Option fields as keywords (``method``, ``expect``, ``m_per_px``, ``start`` …),
+        building the options or replacing those fields of ``options``; any other
+        keyword is a parameter of the method, as for :func:`track`.
 
     Returns
     -------
     VideoResult
         Ctrl-C also stops early and returns what was computed, with
         ``summary["stopped"] = "interrupted"``.
+
+    Raises
+    ------
+    OptionError
+        A bad option (``.field`` names it), before anything is read.
     """
-    if m_per_px is not None and not (m_per_px > 0 and math.isfinite(m_per_px)):
-        raise FlowdirError(f"scale must be > 0 metres per pixel; got {m_per_px!r}")
-    reference = options.get("reference", "right-ccw")
+    o = resolve(options, kwargs)
+    m_per_px = o.m_per_px
+    reference = o.reference
     src = open_source(
         source,
-        **{
-            k: options.pop(k)
-            for k in ("fps", "start", "end", "step", "scale", "max_frames")
-            if k in options
-        },
+        fps=o.fps,
+        start=o.start,
+        end=o.end,
+        step=o.step,
+        scale=o.scale,
+        max_frames=o.max_frames,
         color=annotate is not None,
     )
     expected = src.info.frames
@@ -360,7 +345,7 @@ def analyze_video(
     meta = {
         "flowdir.reference": reference,
         "flowdir.source": src.info.name,
-        "flowdir.method": str(options.get("method", "fast")),
+        "flowdir.method": str(o.method),
     }
     writer = RowWriter(out, ROW_COLUMNS, metadata=meta) if out else None
     annot = None
@@ -374,10 +359,10 @@ def analyze_video(
     try:
         for p in track(
             src,
+            o,
             keep_flow=annotate is not None,
             problems=problems,
             alert_trackers=trackers,
-            **options,
         ):
             prow = p.rows(m_per_px=m_per_px)
             if writer is not None:
@@ -433,7 +418,7 @@ def analyze_video(
     summary.update(
         {
             "source": src.info.name,
-            "method": options.get("method", "fast"),
+            "method": o.method,
             "fps_processed": len(series["t"]) / elapsed if elapsed > 0 else None,
             "seconds": elapsed,
             "stopped": stopped,

@@ -241,6 +241,8 @@ class Temporal:
 def _expectations(expect: Any, scopes: list[str]) -> dict[str, Expectation]:
     if expect is None:
         return {}
+    if isinstance(expect, str):  # "90±45" is one expectation, "left:90±45" one for left
+        expect = parse_expect([expect])
     if isinstance(expect, Expectation):
         return dict.fromkeys(scopes, expect)
     unknown = set(expect) - set(scopes)
