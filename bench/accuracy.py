@@ -1,4 +1,10 @@
-"""Accuracy and speed of every flowdir method on Middlebury and the synthetic suite.
+"""Accuracy and speed of every flowdir method on Middlebury, other data sets, synthetic pairs.
+
+``--data DIR`` (repeatable, or a comma-separated list) names data sets in Middlebury,
+Sintel (``<pair>/frame0.png, frame1.png, flow.flo``) or KITTI (``image_2/``,
+``flow_occ/``) layout (:func:`flowdir.evaluate.load_dataset`); without it Middlebury is
+found automatically. The presets' raw OpenCV counterparts (dis-fast, dis-medium,
+deepflow) are always measured beside them.
 
 Prints one Markdown table per dataset (mean EPE px, mean AE °, direction error °,
 median ms per pair, time as a multiple of raw DIS fast) and checks the presets'
@@ -9,11 +15,13 @@ DeepFlow 865 ms), because the machine is shared.
     python bench/accuracy.py                      # everything, 3 timed runs per pair
     python bench/accuracy.py --methods fast,balanced,accurate,dis-fast,dis-medium,deepflow
     python bench/accuracy.py --repeat 5 --write-measured   # refresh 'flowdir methods'
+    python bench/accuracy.py --data ../shared/data/sintel-large --methods fast,balanced,accurate
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import platform
@@ -21,6 +29,7 @@ import sys
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from flowdir import estimators, evaluate
 
@@ -30,6 +39,11 @@ TARGETS = {
     "balanced": (0.40, "dis-medium", 31.0, 60.0),
     "accurate": (0.25, "deepflow", 865.0, 2000.0),
 }
+# preset: (raw counterpart, largest allowed ratio of mean EPEs) on large-motion data
+LARGE_TARGETS = {"fast": ("dis-fast", 1.0), "balanced": ("dis-medium", 1.0),
+                 "accurate": ("deepflow", 0.8)}  # fmt: skip
+PAIR_TOLERANCE = 1.10  # no pair more than 10% worse than the raw counterpart
+REACH_SHIFTS = (16, 24, 32, 48, 64, 96, 128, 160, 192, 256)
 MEASURED_FILE = Path(__file__).resolve().parents[1] / "src/flowdir/estimators/_measured.py"
 
 
@@ -53,6 +67,48 @@ def check_targets(summaries: list[evaluate.Summary]) -> list[str]:
     return lines
 
 
+def check_large_targets(summaries: list[evaluate.Summary]) -> list[str]:
+    """Each preset against its raw counterpart: mean EPE ratio, and the worst pair."""
+    by = {s.method: s for s in summaries}
+    lines = []
+    for preset, (base, ratio) in LARGE_TARGETS.items():
+        if preset not in by or base not in by:
+            continue
+        s, b = by[preset], by[base]
+        ok = "✓" if s.epe <= ratio * b.epe else "✗"
+        worst = max(s.per_sequence, key=lambda q: s.per_sequence[q] / max(b.per_sequence[q], 1e-9))
+        w = s.per_sequence[worst] / max(b.per_sequence[worst], 1e-9)
+        ok_w = "✓" if w <= PAIR_TOLERANCE else "✗"
+        lines.append(
+            f"{preset:9s} EPE {s.epe:.3f} ≤ {ratio:.1f} × {base} {b.epe:.3f} {ok}   worst pair "
+            f"{worst} {w:.2f}× (≤ {PAIR_TOLERANCE:.2f}×) {ok_w}"
+        )
+    return lines
+
+
+def reach(method: str, shifts: tuple[int, ...] = REACH_SHIFTS) -> float:
+    """Largest whole-frame shift (px) of a 640×480 texture found with mean EPE < 0.5 px.
+
+    Shifts go up one by one, along (1, −0.4) (so (48, −19.2) px); the first failure
+    ends the search. EPE counts the pixels at least 16 px inside the frame whose true
+    match is in frame1 too (the Fourier shift wraps around; a real shift would not).
+    """
+    a = evaluate.texture((480, 640), seed=8)
+    best = 0.0
+    for s in shifts:
+        dx, dy = float(s), -0.4 * s
+        f = estimators.estimate(a, evaluate.fourier_shift(a, dx, dy), method=method)
+        ys, xs = np.mgrid[0:480, 0:640]
+        inner = (xs >= 16) & (xs < 624) & (ys >= 16) & (ys < 464)
+        lands = (xs + dx >= 0) & (xs + dx <= 639) & (ys + dy >= 0) & (ys + dy <= 479)
+        keep = inner & lands
+        epe = float(np.hypot(f.dx - dx, f.dy - dy)[keep].mean())
+        if epe >= 0.5:
+            break
+        best = float(s)
+    return best
+
+
 def _chunks(text: str, width: int) -> list[str]:
     words, lines, line = text.split(" "), [], ""
     for w in words:
@@ -64,7 +120,9 @@ def _chunks(text: str, width: int) -> list[str]:
     return [*lines, line]
 
 
-def write_measured(summaries: list[evaluate.Summary], command: str) -> None:
+def write_measured(
+    summaries: list[evaluate.Summary], command: str, reaches: dict[str, float]
+) -> None:
     by = {s.method: s for s in summaries}
     base = {n: by[n].ms for n in ("dis-fast", "dis-medium", "deepflow") if n in by}
     note = (
@@ -86,7 +144,12 @@ def write_measured(summaries: list[evaluate.Summary], command: str) -> None:
         + "".join(f"    {json.dumps(part, ensure_ascii=False)}\n" for part in _chunks(note, 80))
         + ")\n\n"
         "#: name -> (mean EPE px, mean AE °, median ms per pair) on the 8 Middlebury pairs\n"
-        f"MEASURED: dict[str, tuple[float, float, float]] = {{\n{rows}\n}}\n",
+        f"MEASURED: dict[str, tuple[float, float, float]] = {{\n{rows}\n}}\n\n"
+        "#: name -> largest whole-frame shift (px) of a 640×480 texture found with\n"
+        "#: mean EPE < 0.5 px (bench/accuracy.py's reach)\n"
+        "MEASURED_REACH: dict[str, float] = {\n"
+        + "".join(f"    {json.dumps(k)}: {v:.0f},\n" for k, v in reaches.items())
+        + "}\n",
         encoding="utf-8",
     )
     print(f"wrote {MEASURED_FILE}")
@@ -96,24 +159,38 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--data", help="Middlebury-layout folder (default: found automatically)")
+    ap.add_argument("--data", action="append", default=[], metavar="DIR",
+                    help="data set folder (Middlebury, Sintel or KITTI layout); repeatable or "
+                    "comma-separated (default: Middlebury, found automatically)")  # fmt: skip
     ap.add_argument("--methods", default="", help="comma-separated names (default: all)")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per pair after a warm-up")
     ap.add_argument("--no-synthetic", action="store_true", help="skip the synthetic suite")
     ap.add_argument("--write-measured", action="store_true",
-                    help="store the Middlebury numbers for 'flowdir methods'")  # fmt: skip
+                    help="store the Middlebury numbers and the presets' reach "
+                    "for 'flowdir methods'")  # fmt: skip
     args = ap.parse_args()
     names = [n for n in args.methods.split(",") if n] or estimators.method_names()
+    for preset, (base, _) in LARGE_TARGETS.items():
+        if preset in names and base not in names:
+            names.append(base)  # the raw counterpart, measured beside the preset
     for n in names:
         estimators.get_method(n)
-    root = evaluate.find_middlebury(args.data)
+    folders = [d for arg in args.data for d in arg.split(",") if d]
     datasets = []
-    if root is None:
-        print(
-            "Middlebury data not found (../shared/data/middlebury); skipping it.", file=sys.stderr
-        )
-    else:
-        datasets.append(("middlebury", evaluate.load_middlebury(root)))
+    if not folders:
+        root = evaluate.find_middlebury(None)
+        if root is None:
+            print(
+                "Middlebury data not found (../shared/data/middlebury); skipping it.",
+                file=sys.stderr,
+            )
+        else:
+            datasets.append(("middlebury", evaluate.load_dataset(root, name="middlebury")))
+    for d in folders:
+        pairs = evaluate.load_dataset(d)
+        middlebury = (Path(d) / pairs[0].name / "flow10.flo").is_file()
+        label = "middlebury" if middlebury else pairs[0].dataset
+        datasets.append((label, [dataclasses.replace(p, dataset=label) for p in pairs]))
     if not args.no_synthetic:
         datasets.append(("synthetic", evaluate.synthetic_suite()))
     for label, pairs in datasets:
@@ -129,12 +206,20 @@ def main() -> None:
         summaries = evaluate.summarize(results)
         print(f"\n## {label} ({len(pairs)} pairs)\n")
         print(evaluate.markdown_table(summaries))
+        print()
         if label == "middlebury":
-            print()
             for line in check_targets(summaries):
                 print(line)
             if args.write_measured:
-                write_measured(summaries, "python bench/accuracy.py " + " ".join(sys.argv[1:]))
+                reaches = {p: reach(p) for p in estimators.PRESETS}
+                for p, r in reaches.items():
+                    print(f"{p:9s} reach {r:.0f} px")
+                write_measured(
+                    summaries, "python bench/accuracy.py " + " ".join(sys.argv[1:]), reaches
+                )
+        elif label != "synthetic":
+            for line in check_large_targets(summaries):
+                print(line)
     print(f"\ncommand: python bench/accuracy.py {' '.join(sys.argv[1:])}")
 
 

@@ -435,16 +435,21 @@ def test_pipeline_initial_needs_dis() -> None:
 
 @pytest.mark.parametrize(
     ("preset", "shift"),
-    [("fast", (16.0, -6.0)), ("fast", (24.0, 10.0)), ("balanced", (16.0, -6.0)),
-     ("balanced", (24.0, 10.0)), ("accurate", (32.0, 0.0))],
-)  # fmt: skip
+    [(p, s) for p in ("fast", "balanced", "accurate") for s in ((48.0, -20.0), (96.0, 0.0))]
+    + [("accurate", (128.0, 0.0))],
+)
 def test_presets_find_large_shifts(preset: str, shift: tuple[float, float]) -> None:
-    # the reach the README states (the balanced before the current one lost 16 px)
+    # the reach the README states: the large-displacement stage (before it fast and
+    # balanced lost 32 px, accurate 48 px). Pixels whose true match leaves the frame
+    # (the Fourier shift wraps around them) do not count.
     a = evaluate.texture((480, 640), seed=8)
     b = evaluate.fourier_shift(a, *shift)
     f = estimate(a, b, method=preset)
-    err = np.hypot(f.dx - shift[0], f.dy - shift[1])[40:-40, 60:-60]
-    assert float(np.median(err)) < 0.05
+    ys, xs = np.mgrid[0:480, 0:640]
+    keep = (xs + shift[0] <= 639) & (xs + shift[0] >= 0) & (ys + shift[1] >= 0)
+    keep &= (ys + shift[1] <= 479) & (xs >= 16) & (xs < 624) & (ys >= 16) & (ys < 464)
+    err = np.hypot(f.dx - shift[0], f.dy - shift[1])[keep]
+    assert float(err.mean()) < 0.5 and float(np.median(err)) < 0.05
 
 
 def test_pipeline_rejects_an_unknown_estimator() -> None:

@@ -220,3 +220,34 @@ def test_middlebury_loader_and_a_preset_bound() -> None:
     balanced = evaluate.score(estimate(rw.frame0, rw.frame1, method="balanced"), rw.truth).epe
     raw = evaluate.score(estimate(rw.frame0, rw.frame1, method="dis-medium"), rw.truth).epe
     assert balanced < 0.9 * raw
+
+
+def test_load_dataset_reads_sintel_and_kitti_layouts(tmp_path: Path) -> None:
+    import cv2
+
+    a = evaluate.texture((40, 48), seed=1).astype(np.uint8)
+    b = np.roll(a, 2, axis=1)
+    truth = FlowField(np.full((40, 48), 2.0), np.zeros((40, 48)))
+    sintel = tmp_path / "sintel"
+    for name in ("p1", "p0"):
+        (sintel / name).mkdir(parents=True)
+        cv2.imwrite(str(sintel / name / "frame0.png"), a)
+        cv2.imwrite(str(sintel / name / "frame1.png"), b)
+        write_flow(sintel / name / "flow.flo", truth)
+    pairs = evaluate.load_dataset(sintel)
+    assert [p.name for p in pairs] == ["p0", "p1"] and pairs[0].dataset == "sintel"
+    assert pairs[0].frame0.shape == (40, 48) and pairs[0].truth.dx[0, 0] == 2.0
+    kitti = tmp_path / "kitti"
+    (kitti / "image_2").mkdir(parents=True)
+    (kitti / "flow_occ").mkdir()
+    cv2.imwrite(str(kitti / "image_2" / "000003_10.png"), cv2.cvtColor(a, cv2.COLOR_GRAY2BGR))
+    cv2.imwrite(str(kitti / "image_2" / "000003_11.png"), cv2.cvtColor(b, cv2.COLOR_GRAY2BGR))
+    valid = np.ones((40, 48), bool)
+    valid[:5] = False
+    write_flow(kitti / "flow_occ" / "000003_10.png", FlowField(truth.dx, truth.dy, valid=valid))
+    (k,) = evaluate.load_dataset(kitti, name="kitti-test")
+    assert k.name == "000003" and k.dataset == "kitti-test" and k.frame0.ndim == 2
+    np.testing.assert_array_equal(k.truth.mask, valid)
+    assert evaluate.score(np.dstack([k.truth.dx, k.truth.dy]), k.truth).epe == 0
+    with pytest.raises(FlowdirError, match="no pair found"):
+        evaluate.load_dataset(tmp_path / "kitti" / "flow_occ")

@@ -52,6 +52,7 @@ __all__ = [
     "endpoint_error",
     "find_middlebury",
     "fourier_shift",
+    "load_dataset",
     "load_middlebury",
     "markdown_table",
     "score",
@@ -258,6 +259,100 @@ def load_middlebury(
                 f"{d}: flow10.flo is {truth.shape}, the frames {frames[0].shape[:2]}"
             )
         pairs.append(Pair(name, frames[0], frames[1], truth, dataset="middlebury"))
+    return pairs
+
+
+def _read_image(f: Path, color: bool) -> NDArray:
+    import cv2
+
+    flag = cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE
+    img = cv2.imdecode(np.fromfile(f, np.uint8), flag) if f.is_file() else None
+    if img is None:
+        raise FlowdirError(f"{f}: missing or not an image")
+    return img
+
+
+def _checked_pair(name: str, f0: Path, f1: Path, flow: Path, dataset: str, color: bool) -> Pair:
+    from .io import read_flow
+
+    a, b = _read_image(f0, color), _read_image(f1, color)
+    truth = read_flow(flow)
+    if a.shape != b.shape or truth.shape != a.shape[:2]:
+        raise FlowdirError(
+            f"{name}: frames {a.shape[:2]} and {b.shape[:2]}, truth {truth.shape}: sizes differ"
+        )
+    return Pair(name, a, b, truth, dataset=dataset)
+
+
+def load_dataset(
+    root: str | os.PathLike[str], *, color: bool = False, name: str | None = None
+) -> list[Pair]:
+    """Every pair with ground truth under ``root``, in any of three layouts.
+
+    * Middlebury: ``<seq>/gray_frame10.png``, ``gray_frame11.png``, ``flow10.flo``
+      (:func:`load_middlebury`);
+    * Sintel-like: ``<pair>/frame0.png``, ``frame1.png``, ``flow.flo`` (or ``flow.png``
+      in KITTI's 16-bit encoding, or ``flow.npy``);
+    * KITTI: ``image_2/NNNNNN_10.png``, ``NNNNNN_11.png`` with
+      ``flow_occ/NNNNNN_10.png`` (or ``flow_noc``) as truth; pixels KITTI marks
+      invalid are unknown.
+
+    Parameters
+    ----------
+    root : path
+        The data set's folder.
+    color : bool
+        Read the frames as BGR instead of gray.
+    name : str, optional
+        The data set's label in results (default: the folder's name).
+
+    Returns
+    -------
+    list of Pair
+        Sorted by name; ``dataset`` is ``name``.
+
+    Raises
+    ------
+    FlowdirError
+        When ``root`` is not a folder or holds no pair in any layout.
+    """
+    base = Path(root)
+    if not base.is_dir():
+        raise FlowdirError(f"{base}: no such folder")
+    label = name or base.resolve().name
+    kitti = base / "image_2"
+    if kitti.is_dir():
+        truth_dir = next((base / d for d in ("flow_occ", "flow_noc") if (base / d).is_dir()), None)
+        if truth_dir is None:
+            raise FlowdirError(f"{base}: KITTI layout without flow_occ/ or flow_noc/")
+        pairs = []
+        for f0 in sorted(kitti.glob("*_10.png")):
+            stem = f0.name[: -len("_10.png")]
+            f1, flow = kitti / f"{stem}_11.png", truth_dir / f0.name
+            if f1.is_file() and flow.is_file():
+                pairs.append(_checked_pair(stem, f0, f1, flow, label, color))
+        if not pairs:
+            raise FlowdirError(f"{base}: no KITTI pair (image_2/NNNNNN_10.png, _11.png) found")
+        return pairs
+    subs = sorted(d for d in base.iterdir() if d.is_dir())
+    if any((d / "flow10.flo").is_file() for d in subs):
+        return [
+            Pair(p.name, p.frame0, p.frame1, p.truth, dataset=label)
+            for p in load_middlebury(base, color=color)
+        ]
+    pairs = []
+    for d in subs:
+        names = ("flow.flo", "flow.png", "flow.npy")
+        flow = next((d / f for f in names if (d / f).is_file()), None)
+        if flow is not None and (d / "frame0.png").is_file():
+            pairs.append(
+                _checked_pair(d.name, d / "frame0.png", d / "frame1.png", flow, label, color)
+            )
+    if not pairs:
+        raise FlowdirError(
+            f"{base}: no pair found (Sintel layout <pair>/frame0.png, frame1.png, flow.flo; "
+            "KITTI layout image_2/, flow_occ/; or Middlebury layout)"
+        )
     return pairs
 
 

@@ -26,7 +26,7 @@ from . import lucas_kanade as _lk
 from . import opencv as _cv
 from . import presets as _presets
 from ._frames import MIN_SIDE, prepare_pair
-from ._measured import MEASURED, MEASURED_COMMAND, MEASURED_NOTE
+from ._measured import MEASURED, MEASURED_COMMAND, MEASURED_NOTE, MEASURED_REACH
 from .lucas_kanade import Tracks, track_features
 
 __all__ = [
@@ -50,12 +50,15 @@ class Measured:
 
     ``epe`` and ``ae`` are means over sequences of the mean endpoint error (px) and
     angular error (°) over known pixels; ``ms`` the median time per pair on the
-    2-core development machine; ``command`` reproduces the numbers.
+    2-core development machine; ``reach`` the largest whole-frame shift (px) of a
+    640×480 texture it finds with a mean endpoint error below 0.5 px (None where not
+    measured); ``command`` reproduces the numbers.
     """
 
     epe: float
     ae: float
     ms: float
+    reach: float | None = None
     command: str = MEASURED_COMMAND
     note: str = MEASURED_NOTE
 
@@ -170,7 +173,7 @@ def get_method(name: str) -> Method:
 def measured(name: str) -> Measured | None:
     """The stored Middlebury measurement of method ``name``, if there is one."""
     row = MEASURED.get(name)
-    return None if row is None else Measured(*row)
+    return None if row is None else Measured(*row, reach=MEASURED_REACH.get(name))
 
 
 def _run(m: Method, a: np.ndarray, b: np.ndarray, kwargs: Mapping[str, Any]) -> tuple[Any, Any]:

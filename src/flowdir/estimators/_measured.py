@@ -25,3 +25,6 @@ MEASURED: dict[str, tuple[float, float, float]] = {
     "rlof": (0.689, 8.21, 651.2),
     "horn-schunck": (0.418, 5.13, 326.6),
 }
+
+#: name -> largest whole-frame shift (px) of a 640×480 texture found with mean EPE < 0.5 px
+MEASURED_REACH: dict[str, float] = {}

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..motion import FlowdirError
+from . import large as _large
 from . import opencv, refine
 
 __all__ = ["PRESETS", "Preset", "pipeline"]
@@ -53,6 +54,7 @@ def pipeline(
     refinement: Mapping[str, Any] | None = None,
     median: Mapping[str, Any] | None = None,
     small: Mapping[str, Any] | None = None,
+    large: Mapping[str, Any] | None = None,
 ) -> Flow:
     """Flow from a configurable chain of stages, on 8-bit gray frames.
 
@@ -82,6 +84,16 @@ def pipeline(
         ``{"below": px, stage: value, ...}``: stages (any of the keywords above) that
         replace these for frames whose longer side is below ``below`` px, where the
         pyramid is too shallow for settings tuned on larger frames.
+    large : mapping, optional
+        A large-displacement stage, run only when the flow of the stages above leaves
+        more than ``above`` of the textured pixels unexplained
+        (:func:`~flowdir.estimators.large.unresolved_fraction`):
+        ``{"above": fraction, "levels": n, "keep": bool, "candidates": [...]}``. Each
+        candidate is ``{"half_resolution": bool, "seeded": bool, "dis": {...}}``: DIS
+        (with these keywords, on half-resolution copies or the frames) started, when
+        ``seeded``, from :func:`~flowdir.estimators.large.large_displacement` (``levels``);
+        the result is :func:`~flowdir.estimators.large.fuse` of the candidates (and of
+        the first flow, with ``keep``), pixel by pixel.
 
     Returns
     -------
@@ -106,7 +118,30 @@ def pipeline(
         flow = _refine_at(frame0, frame1, flow, refine_scale, refinement or {})
     if median is not None:
         flow = refine.weighted_median(frame0, flow, frame1=frame1, **median)
+    if large is not None and _large.unresolved_fraction(frame0, frame1, flow) > large["above"]:
+        flow = _large_stage(frame0, frame1, flow, large)
     return flow
+
+
+def _large_stage(
+    frame0: NDArray[np.uint8], frame1: NDArray[np.uint8], flow: Flow, cfg: Mapping[str, Any]
+) -> Flow:
+    seed = _large.large_displacement(frame0, frame1, levels=cfg.get("levels", 2))
+    flows = [flow] if cfg.get("keep", False) else []
+    for cand in cfg["candidates"]:
+        kw = dict(cand.get("dis", {}))
+        if cand.get("half_resolution", False):
+            h, w = cv2.pyrDown(frame0).shape[:2]
+            guess = cv2.resize(seed, (w, h), interpolation=cv2.INTER_AREA)
+            guess[..., 0] *= w / frame0.shape[1]
+            guess[..., 1] *= h / frame0.shape[0]
+            init = guess if cand.get("seeded", True) else None
+            solve = functools.partial(opencv.dis, **kw, initial=init)
+            flows.append(refine.halved(solve, frame0, frame1))
+        else:
+            init = seed if cand.get("seeded", True) else None
+            flows.append(opencv.dis(frame0, frame1, **kw, initial=init))
+    return _large.fuse(frame0, frame1, flows)
 
 
 def _refine_at(
@@ -155,10 +190,34 @@ _SMALL: dict[str, Any] = {"below": 128, "dis": {"preset": "medium", "finest_scal
 # px), the same on the synthetic suite; and 0.7 ms cheaper per 640×480 pair than a
 # Gaussian (σ 0.8 px) before DIS's own half-resolution level (0.528 px).
 # Small frames: see _SMALL.
+_FAST_DIS = {"preset": "fast", "finest_scale": 0, "descent_iterations": 2, "refine_iterations": 0}
+
+# The large-displacement stage (estimators/large.py) runs where the flow leaves more
+# than 40% of the textured pixels unexplained: on the 8 Middlebury pairs fast leaves
+# 3–32% (Grove3 the most), on MPI-Sintel pairs with 100+ px motion 45–60%, on a
+# 48 px whole-frame shift 69%; so on small motion it costs one sampled check (≈0.1 ms).
+_LARGE_AT = 0.4
+
+# fast's stage: DIS fast with its full gradient descent (the short descent that makes
+# fast cheap also shortens its reach), and fast's own DIS seeded by the large
+# displacement flow, fused pixel by pixel. On the 5 Sintel pairs with ≥ 32 px motion:
+# ambush_2 57.9 → 38.7 px, market_5 54.3 → 21.2, temple_3 57.4 → 47.8 (raw DIS fast
+# 42.4, 22.6, 49.4); either candidate alone lost to raw DIS fast on one pair by 9–40%.
+_FAST_LARGE: dict[str, Any] = {
+    "above": _LARGE_AT,
+    "levels": 2,
+    "candidates": (
+        {"half_resolution": True, "seeded": False,
+         "dis": {"preset": "fast", "finest_scale": 0, "refine_iterations": 0}},
+        {"half_resolution": True, "seeded": True, "dis": _FAST_DIS},
+    ),
+}  # fmt: skip
+
 _FAST: dict[str, Any] = {
     "half_resolution": True,
     "estimator": "dis",
-    "dis": {"preset": "fast", "finest_scale": 0, "descent_iterations": 2, "refine_iterations": 0},
+    "dis": _FAST_DIS,
+    "large": _FAST_LARGE,
     "small": _SMALL,
 }
 
@@ -212,6 +271,14 @@ PRESETS: dict[str, Preset] = {
             "estimator": "deepflow",
             "upscale": 1.35,
             "median": {"radius": 9, "sigma": 10.0, "threshold": 0.5, "trust": 2.0},
+            # Where DeepFlow leaves the motion unexplained: DIS medium seeded by the
+            # large-displacement flow, fused with DeepFlow's pixel by pixel.
+            "large": {
+                "above": _LARGE_AT,
+                "levels": 2,
+                "keep": True,
+                "candidates": ({"seeded": True, "dis": {"preset": "medium"}},),
+            },
             "small": _SMALL,
         },
     ),

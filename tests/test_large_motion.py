@@ -1,0 +1,55 @@
+"""The large-displacement stage: reach beyond the pyramid, the per-pixel guard, the check."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowdir import evaluate
+from flowdir.estimators import large
+from flowdir.motion import FlowdirError
+
+
+def _shifted(shift: tuple[int, int], shape=(240, 320)):
+    a = evaluate.texture(shape, seed=5).astype(np.uint8)
+    return a, np.roll(a, (shift[1], shift[0]), axis=(0, 1))
+
+
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_large_displacement_reaches_a_shift_the_pyramid_does_not(interpolate: bool) -> None:
+    a, b = _shifted((70, -25))
+    f = large.large_displacement(a, b, interpolate=interpolate)
+    inner = f[40:-40, 80:-80]
+    np.testing.assert_allclose(np.median(inner, axis=(0, 1)), [70, -25], atol=0.5)
+
+
+def test_fuse_keeps_the_candidate_the_frames_agree_with() -> None:
+    a, b = _shifted((9, 4))
+    right = np.zeros((*a.shape, 2), np.float32)
+    right[..., 0], right[..., 1] = 9, 4
+    wrong = np.zeros_like(right)
+    half = right.copy()
+    half[:, :160] = 0  # wrong on the left half
+    out = large.fuse(a, b, [half, wrong, right])
+    assert np.median(np.hypot(*(out - right)[30:-30, 30:-30].reshape(-1, 2).T)) == 0
+    with pytest.raises(FlowdirError, match="no candidate"):
+        large.fuse(a, b, [])
+
+
+def test_unresolved_fraction_tells_a_found_motion_from_a_missed_one() -> None:
+    a, b = _shifted((40, 0))
+    found = np.zeros((*a.shape, 2), np.float32)
+    found[..., 0] = 40
+    # the right 40 px map out of the frame (np.roll wraps them): about 12% of pixels
+    assert large.unresolved_fraction(a, b, found) < 0.15
+    assert large.unresolved_fraction(a, b, np.zeros_like(found)) > 0.5
+    flat = np.full_like(a, 100)
+    assert large.unresolved_fraction(flat, flat, found) == 0.0
+
+
+def test_large_displacement_checks_its_frames() -> None:
+    a, _ = _shifted((0, 0))
+    with pytest.raises(FlowdirError, match="8-bit gray"):
+        large.large_displacement(a, a[:100])
+    with pytest.raises(FlowdirError, match="levels"):
+        large.large_displacement(a, a, levels=-1)
