@@ -120,3 +120,38 @@ def test_errors_are_one_line_exit_2(frames, files, extra, words):
     p = run(*(frames / f for f in files), *extra)
     assert p.returncode == 2, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and words in p.stderr, p.stderr
+
+
+def test_save_flow_is_dense_and_the_mask_is_its_own_file(tmp_path):
+    # the left and right 16 px of frame1 are noise: there the backward flow does not
+    # undo the forward one, and those pixels fail the forward–backward check
+    a = evaluate.texture((120, 160), seed=4)
+    b = evaluate.fourier_shift(a, 3.0, 0.0)
+    b[:, :16] = b[:, -16:] = np.random.default_rng(0).uniform(0, 255, (120, 16))
+    for name, img in (("a.png", a), ("b.png", b)):
+        cv2.imwrite(str(tmp_path / name), np.clip(np.round(img), 0, 255).astype(np.uint8))
+    flo, mask, holes = tmp_path / "f.flo", tmp_path / "m.png", tmp_path / "h.flo"
+    p = run(tmp_path / "a.png", tmp_path / "b.png", "--save-flow", flo, "--save-mask", mask,
+            "--json")  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert r["flow_file"] == str(flo) and r["mask_file"] == str(mask)
+    f = io.read_flow(flo)
+    assert f.valid is None  # dense: no 1e10 "unknown" pixels
+    m = cv2.imread(str(mask), cv2.IMREAD_UNCHANGED)
+    assert m.shape == (120, 160) and set(np.unique(m)) == {0, 255}
+    p = run(tmp_path / "a.png", tmp_path / "b.png", "--save-flow", holes, "--mark-unknown")
+    assert p.returncode == 0, p.stderr
+    np.testing.assert_array_equal(io.read_flow(holes).mask, m == 255)  # the old output
+    p = run(tmp_path / "a.png", tmp_path / "b.png", "--no-consistency", "--save-flow", holes,
+            "--save-mask", mask, "--mark-unknown")  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert io.read_flow(holes).valid is None
+    assert (cv2.imread(str(mask), cv2.IMREAD_UNCHANGED) == 255).all()
+    help_text = run("--help").stdout
+    assert "--save-mask" in help_text and "dense" in help_text
+
+
+def test_save_mask_needs_png(frames, tmp_path):
+    p = run(frames / "a.png", frames / "b.png", "--save-mask", tmp_path / "m.flo")
+    assert p.returncode == 2 and "png" in p.stderr

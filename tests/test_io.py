@@ -127,3 +127,23 @@ def test_reads_middlebury_flo_files() -> None:
     data = np.frombuffer(raw, "<f4", offset=12).reshape(388, 584, 2)
     np.testing.assert_array_equal(~dime.valid, (np.abs(data) > 1e9).any(axis=2))
     assert np.abs(dime.dx[dime.valid]).max() < 10
+
+
+def test_dense_write_and_separate_mask(tmp_path: Path) -> None:
+    from flowdir.io import write_mask
+
+    rng = np.random.default_rng(5)
+    valid = rng.random((6, 7)) > 0.3
+    f = FlowField(rng.normal(size=(6, 7)), rng.normal(size=(6, 7)), valid=valid)
+    for ext in (".flo", ".png", ".npy"):
+        holes = read_flow(write_flow(tmp_path / f"h{ext}", f))
+        np.testing.assert_array_equal(holes.mask, valid)
+        dense = read_flow(write_flow(tmp_path / f"d{ext}", f, unknown=False))
+        assert dense.valid is None
+        np.testing.assert_allclose(dense.dx, f.dx, atol=1 / 64)
+
+    m = cv2.imread(str(write_mask(tmp_path / "m.png", f)), cv2.IMREAD_UNCHANGED)
+    assert m.dtype == np.uint8 and set(np.unique(m)) <= {0, 255}
+    np.testing.assert_array_equal(m == 255, valid)
+    with pytest.raises(FlowdirError, match=r"use a \.png name"):
+        write_mask(tmp_path / "m.flo", f)

@@ -15,6 +15,7 @@ stores ``dt``: pass it to :func:`read_flow` when you know it.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -24,7 +25,7 @@ import numpy as np
 from .field import FlowField
 from .motion import FlowdirError
 
-__all__ = ["FLO_TAG", "FORMATS", "read_flow", "write_flow"]
+__all__ = ["FLO_TAG", "FORMATS", "read_flow", "write_flow", "write_mask"]
 
 #: The Middlebury ``.flo`` magic number ("PIEH" read as a float32).
 FLO_TAG = np.float32(202021.25)
@@ -79,10 +80,21 @@ def read_flow(path: str | os.PathLike[str], *, dt: float | None = None) -> FlowF
     return FlowField(dx, dy, dt=dt, valid=valid, method=f"file:{p.name}")
 
 
-def write_flow(path: str | os.PathLike[str], field: FlowField) -> Path:
+def write_flow(path: str | os.PathLike[str], field: FlowField, *, unknown: bool = True) -> Path:
     """Write ``field`` in the format its extension names (.flo, .png, .npy).
 
-    Invalid pixels (``field.valid`` False) are written as unknown. Returns the path.
+    Parameters
+    ----------
+    path : str or path-like
+    field : FlowField
+    unknown : bool
+        Write invalid pixels (``field.valid`` False) as unknown (1e10 in ``.flo``,
+        valid = 0 in KITTI PNG, NaN in ``.npy``). With False every pixel's vector is
+        written (a dense field); keep the mask apart with :func:`write_mask`.
+
+    Returns
+    -------
+    Path
 
     Raises
     ------
@@ -94,9 +106,35 @@ def write_flow(path: str | os.PathLike[str], field: FlowField) -> Path:
     ext = _format(p)
     if not isinstance(field, FlowField):
         raise FlowdirError(f"{p}: write_flow needs a FlowField; got {type(field).__name__}")
+    if not unknown and field.valid is not None:
+        field = dataclasses.replace(field, valid=None)
     writer = {".flo": _write_flo, ".png": _write_kitti, ".npy": _write_npy}[ext]
     try:
         writer(p, field)
+    except OSError as exc:
+        raise FlowdirError(f"{p}: cannot write ({exc.strerror or exc})") from None
+    return p
+
+
+def write_mask(path: str | os.PathLike[str], field: FlowField) -> Path:
+    """Write ``field``'s trust mask as an 8-bit gray PNG: 255 trusted, 0 not.
+
+    Pixels are trusted where ``field.valid`` is True (every pixel when it is None), e.g.
+    those passing the forward–backward check of ``estimate(..., consistency=True)``.
+
+    Raises
+    ------
+    FlowdirError
+        When ``path`` does not end in ``.png`` or cannot be written.
+    """
+    p = Path(path)
+    if p.suffix.lower() != ".png":
+        raise FlowdirError(f"{p}: a mask is written as PNG; use a .png name")
+    ok, buf = cv2.imencode(".png", np.where(field.mask, 255, 0).astype(np.uint8))
+    if not ok:
+        raise FlowdirError(f"{p}: OpenCV could not encode the PNG")
+    try:
+        buf.tofile(p)
     except OSError as exc:
         raise FlowdirError(f"{p}: cannot write ({exc.strerror or exc})") from None
     return p

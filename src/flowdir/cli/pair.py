@@ -64,7 +64,21 @@ def _time_options(f: Any) -> Any:
 @click.option(
     "--save-flow",
     type=click.Path(dir_okay=False),
-    help="Write the flow: .flo, .png (KITTI) or .npy.",
+    help="Write the dense flow (every pixel): .flo, .png (KITTI) or .npy. The "
+    "forward–backward trust mask is not in it: see --save-mask and --mark-unknown.",
+)
+@click.option(
+    "--save-mask",
+    type=click.Path(dir_okay=False),
+    metavar="FILE.png",
+    help="Write the trust mask as an 8-bit PNG: 255 where the forward–backward check "
+    "passed, 0 where it failed (all 255 with --no-consistency).",
+)
+@click.option(
+    "--mark-unknown",
+    is_flag=True,
+    help="In --save-flow, write pixels that fail the forward–backward check as unknown "
+    "(1e10 in .flo, invalid in KITTI PNG, NaN in .npy), as before.",
 )
 @click.option(
     "--save-vis",
@@ -86,6 +100,8 @@ def pair(
     no_consistency: bool,
     bins: int,
     save_flow: str | None,
+    save_mask: str | None,
+    mark_unknown: bool,
     save_vis: str | None,
     as_json: bool,
 ) -> None:
@@ -116,7 +132,11 @@ def pair(
     if save_flow:
         from .. import io
 
-        out["flow_file"] = str(io.write_flow(save_flow, flow))
+        out["flow_file"] = str(io.write_flow(save_flow, flow, unknown=mark_unknown))
+    if save_mask:
+        from .. import io
+
+        out["mask_file"] = str(io.write_mask(save_mask, flow))
     if save_vis:
         out["pictures"] = _save_pictures(save_vis, frame0, flow, stats, hist, reference)
     if as_json:
@@ -192,7 +212,7 @@ def _print_pair(r: dict[str, Any]) -> None:
                     f"({100 * obj['moving_fraction']:.1f}% of pixels)",
                 )
             )
-    for key in ("flow_file", "pictures"):
+    for key in ("flow_file", "mask_file", "pictures"):
         if r.get(key):
             rows.append(("wrote", ", ".join(r[key]) if isinstance(r[key], list) else r[key]))
     click.echo("\n".join(f"{k:<10} {v}" for k, v in rows))
