@@ -21,7 +21,8 @@ def bench() -> None:
     "data",
     multiple=True,
     type=click.Path(file_okay=False),
-    help="Middlebury-layout folder (repeatable). Default: ../shared/data/middlebury "
+    help="Data set folder in Middlebury, Sintel (<pair>/frame0.png, frame1.png, flow.flo) "
+    "or KITTI (image_2/, flow_occ/) layout (repeatable). Default: ../shared/data/middlebury "
     "from the repository root, or $FLOWDIR_MIDDLEBURY.",
 )
 @click.option(
@@ -64,7 +65,7 @@ def bench_accuracy(
     datasets = []
     if data:
         for d in data:
-            datasets.append((str(d), evaluate.load_middlebury(evaluate.find_middlebury(d))))
+            datasets.append((str(d), evaluate.load_dataset(evaluate.find_middlebury(d))))
     else:
         found = evaluate.find_middlebury()
         if found is None:

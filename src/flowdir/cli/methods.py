@@ -13,7 +13,8 @@ def methods_cmd(verbose: bool) -> None:
     """The optical-flow methods and presets, with their measured accuracy and speed.
 
     EPE/AE: mean over the 8 Middlebury training pairs (gray, frame 10 → 11) of the
-    mean endpoint error (px) and angular error (°); ms: median per pair.
+    mean endpoint error (px) and angular error (°); ms: median per pair; reach: the
+    largest whole-frame shift of a 640×480 texture found with mean EPE < 0.5 px.
     """
     from .. import estimators
 
@@ -27,14 +28,15 @@ def methods_cmd(verbose: bool) -> None:
                 "—" if meas is None else f"{meas.epe:.3f}",
                 "—" if meas is None else f"{meas.ae:.2f}",
                 "—" if meas is None else f"{meas.ms:,.0f}" if meas.ms >= 100 else f"{meas.ms:.1f}",
+                "—" if meas is None or meas.reach is None else f"{meas.reach:.0f}",
                 m.summary,
             ]
         )
-    header = ["method", "family", "EPE px", "AE °", "ms", "what it is"]
+    header = ["method", "family", "EPE px", "AE °", "ms", "reach px", "what it is"]
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header) - 1)]
     for r in [header, *rows]:
         cells = [
-            c.rjust(w) if 2 <= i <= 4 else c.ljust(w)
+            c.rjust(w) if 2 <= i <= 5 else c.ljust(w)
             for i, (c, w) in enumerate(zip(r, widths, strict=False))
         ]
         click.echo("  ".join([*cells, r[-1]]))
