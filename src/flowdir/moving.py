@@ -426,7 +426,10 @@ def motion_mask(
     if grow > 0 and mask.any():
         changed = r_null > t
         kernel = np.ones((3, 3), np.uint8)
-        m8 = mask.view(np.uint8)
+        # Seeds of a single row or column of cells (sway along a static edge, a
+        # re-coded block's rim) are opened away first: growth would spread them
+        # along the edge.
+        m8 = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, kernel)
         for _ in range(grow):
             m8 = cv2.dilate(m8, kernel) & changed.view(np.uint8)
         mask = m8.astype(bool)
