@@ -347,12 +347,23 @@ class AnalysisOptions:
         except FlowdirError as exc:
             raise OptionError("expect", str(exc)) from None
         exps = [e] if isinstance(e, Expectation) else list((e or {}).values())
-        for x in exps:
+        notices = []
+        for i, x in enumerate(exps):
             if not isinstance(x, Expectation):
                 raise OptionError("expect", f"expect: not an Expectation: {_got(x)}")
             if not math.isfinite(x.center):
                 raise OptionError("expect", f"expect: the direction must be finite; got {x.center}")
+            if not -180 < x.center <= 180:
+                # directions are reported in (−180°, 180°]: 400 → 40, 270 → −90, said
+                centre = float(motion.angle_difference(x.center, 0))
+                notices.append(
+                    f"expect {_plain(x.center)}±{_plain(x.tolerance)} is read as "
+                    f"{_plain(centre)}±{_plain(x.tolerance)} (directions run from -180° to 180°)"
+                )
+                exps[i] = dataclasses.replace(x, center=centre)
+        object.__setattr__(self, "notices", tuple(notices))
         if isinstance(e, dict):
+            e = dict(zip(e, exps, strict=True))
             unknown = [s for s in e if s not in scopes]
             if unknown:
                 raise OptionError(
@@ -590,4 +601,28 @@ def resolve(options: AnalysisOptions | None, kwargs: dict[str, Any]) -> Analysis
         fields["params"] = {**dict(base or {}), **params}
     if options is None:
         return AnalysisOptions(**fields)
-    return dataclasses.replace(options, **fields) if fields else options
+    if not fields:
+        return options
+    out = dataclasses.replace(options, **fields)
+    if "expect" not in fields:  # the expectation was normalised before: keep saying so
+        object.__setattr__(out, "notices", getattr(options, "notices", ()))
+    return out
+
+
+def check_in_frame(region: Region, shape: tuple[int, int]) -> None:
+    """An :class:`OptionError` (``roi``) unless ``region`` lies wholly in a frame of
+    ``shape`` (H, W): a region cut by the frame's edge would measure less than asked."""
+    h, w = shape
+    region.mask(shape)  # wholly outside: its own error
+    if region.rect is not None:
+        x, y, rw, rh = region.rect
+        xs, ys = (x, x + rw), (y, y + rh)
+    else:
+        xs = tuple(p[0] for p in region.polygon or ())
+        ys = tuple(p[1] for p in region.polygon or ())
+    if min(xs) < 0 or min(ys) < 0 or max(xs) > w or max(ys) > h:
+        raise OptionError(
+            "roi",
+            f"region {region.name or region.label} ({region.label}) reaches outside the "
+            f"{w}×{h} frame (x 0–{w}, y 0–{h}, in pixels of the analysed frames)",
+        )

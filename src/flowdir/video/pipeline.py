@@ -26,7 +26,7 @@ from .._results import RowWriter, write_rows
 from ..field import FlowField, FlowStats, grid_regions
 from ..motion import FlowdirError
 from .annotate import AnnotatedWriter
-from .options import AnalysisOptions, resolve
+from .options import AnalysisOptions, check_in_frame, resolve
 from .results import (
     EVENT_COLUMNS,
     ROW_COLUMNS,
@@ -186,7 +186,7 @@ def track(
     if stats_step is None:
         stats_step = max(1, math.ceil(math.sqrt(shape[0] * shape[1] / STATS_SAMPLES)))
     for r in regs:
-        r.mask(shape)  # a region outside the frame is an error now, not at the first pair
+        check_in_frame(r, shape)  # a region (partly) outside the frame: an error now
     named = dict(zip(names, regs, strict=True))
     temporal = Temporal(
         _expectations(expect, ["frame", *names]),
@@ -251,7 +251,9 @@ def track(
         if prev is None:
             raise FlowdirError(f"{src.info.name}: no frames in the chosen range")
         for cur in it:
-            if not cur.t > prev.t:  # a repeated timestamp adds no time: skip the frame
+            if not cur.t > prev.t:  # no time after the frame before: skip it, and count it
+                why = "repeated_timestamp" if cur.t == prev.t else "out_of_order"
+                src.skipped[why] = src.skipped.get(why, 0) + 1
                 continue
             in_flight.append((pair, prev, cur, pool.submit(solve, prev, cur)))
             if len(in_flight) > n_workers:
@@ -270,6 +272,42 @@ def track(
         frames.close()
         pool.shutdown(wait=True, cancel_futures=True)
         cv2.setNumThreads(cv_threads)
+
+
+def _expected_pairs(src: _Source) -> int | None:
+    """The pairs a source will give with its start, end, step and max_frames (None: unknown)."""
+    info, o = src.info, src.opts
+    kept = None  # frames kept
+    if info.frames is not None and (info.fps or (o.start is None and o.end is None)):
+        first = math.ceil(o.start * info.fps - 1e-9) if o.start and info.fps else 0
+        left = info.frames - first
+        kept = (left - 1) // o.step + 1 if left > 0 else 0
+        if o.end is not None and info.fps:
+            # kept frames before `end`, and the one at or after it that closes the last pair
+            before = max(0, math.ceil((math.ceil(o.end * info.fps - 1e-9) - first) / o.step))
+            kept = min(kept, before + 1)
+    if o.max_frames is not None:
+        kept = o.max_frames if kept is None else min(kept, o.max_frames)
+    return None if kept is None else max(0, kept - 1)
+
+
+def _warnings(src: _Source, o: AnalysisOptions) -> list[str]:
+    """What the user should know about the run: frames skipped or retimed, options changed."""
+    out = list(getattr(o, "notices", ()))
+    sk = {k: v for k, v in src.skipped.items() if v}
+    if sk:
+        words = {
+            "repeated_timestamp": "the same time as the frame before",
+            "out_of_order": "a time before the frame before",
+        }
+        why = ", ".join(f"{v} with {words.get(k, k)}" for k, v in sk.items())
+        out.append(f"{sum(sk.values())} frame(s) skipped: {why}")
+    if src.retimed:
+        out.append(
+            f"{src.retimed} frame(s) came with out-of-order timestamps; their times were "
+            "put in order"
+        )
+    return out
 
 
 def analyze_video(
@@ -338,10 +376,7 @@ def analyze_video(
         max_frames=o.max_frames,
         color=annotate is not None,
     )
-    expected = src.info.frames
-    if expected is not None:
-        step = src.opts.step
-        expected = max(0, (expected - 1) // step)
+    expected = _expected_pairs(src)
     meta = {
         "flowdir.reference": reference,
         "flowdir.source": src.info.name,
@@ -423,6 +458,9 @@ def analyze_video(
             "seconds": elapsed,
             "stopped": stopped,
             "problem": str(problems[0]) if problems else None,
+            "frames_skipped": dict(src.skipped),
+            "frames_retimed": src.retimed,
+            "warnings": _warnings(src, o),
         }
     )
     if m_per_px is not None:

@@ -3,20 +3,28 @@
 Sources yield :class:`Frame` objects in order, each with the time it was shown:
 
 * video files through PyAV, ``t = pts × time_base`` (so Δt is right for
-  variable frame rates too);
+  variable frame rates too). The decoder gives pictures in presentation order,
+  but a file whose packets carry wrong pts (B-frames muxed with decode-order
+  pts, or a muxer writing non-monotonic pts) hands them on out of order; the
+  timestamps of a small window of frames (:data:`REORDER_WINDOW`) are sorted and
+  given to the pictures in the decoder's order, and ``source.retimed`` counts the
+  frames whose pts came out of order;
 * image sequences (a folder or a glob), ``t = index / fps``;
 * cameras and network streams (an integer index or an rtsp/http URL) through
   OpenCV's VideoCapture, ``t`` = wall-clock seconds since the first frame.
 
 :func:`open_source` picks the source from what it is given and applies the
 range options (``start``/``end`` in seconds, ``step`` in frames, ``scale``,
-``max_frames``). ``_Prefetch`` runs a source in a thread a few frames ahead, so
+``max_frames``). A source's ``skipped`` counts the frames the pipeline dropped
+(``repeated_timestamp``: no time after the frame before; ``out_of_order``: a
+time before it, beyond what the window sorts). ``_Prefetch`` runs a source in a thread a few frames ahead, so
 decoding goes on beside the flow.
 """
 
 from __future__ import annotations
 
 import glob as globlib
+import heapq
 import math
 import os
 import queue
@@ -45,6 +53,10 @@ __all__ = [
     "VideoFileSource",
     "open_source",
 ]
+
+#: Frames whose timestamps a video file source sorts (decode-order pts of B-frames
+#: are a few frames off; each held frame costs memory).
+REORDER_WINDOW = 8
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".webp")
 
@@ -114,6 +126,16 @@ class _Options:
 class _Source:
     info: SourceInfo
     opts: _Options
+    #: frames whose timestamps came out of order and were put in order
+    retimed: int = 0
+
+    @property
+    def skipped(self) -> dict[str, int]:
+        """Frames dropped by the pipeline, by reason (``repeated_timestamp``, ``out_of_order``)."""
+        d = self.__dict__.get("_skipped")
+        if d is None:
+            d = self.__dict__["_skipped"] = {"repeated_timestamp": 0, "out_of_order": 0}
+        return d
 
     def _frames(self) -> Iterator[tuple[int, float, Any]]:  # (index, t, raw)
         raise NotImplementedError
@@ -187,21 +209,41 @@ class VideoFileSource(_Source):
             if start:
                 container.seek(int(start / stream.time_base), stream=stream, backward=True)
             index = -1
-            last_t = None
+            last_t = None  # the highest time handed on
             origin = stream.start_time or 0
+            # pictures in the decoder's (presentation) order, and their pts sorted: a
+            # file with out-of-order pts gets each picture the window's lowest time
+            pictures: list[Any] = []
+            times: list[int] = []
+            high_pts = None
+            self.retimed = 0
+
+            def hand_on() -> tuple[int, float, Any]:
+                nonlocal index, t0, last_t
+                frame = pictures.pop(0)
+                t = float((heapq.heappop(times) - origin) * stream.time_base)
+                index += 1
+                if t0 is None and start:
+                    # after a seek the index is unknown; count from the stream rate
+                    rate = float(stream.average_rate or 0) or None
+                    index = int(round(t * rate)) if rate else index
+                t0 = t
+                last_t = t if last_t is None else max(last_t, t)
+                return index, t, frame
+
             try:
                 for frame in container.decode(stream):
-                    index += 1
                     if frame.pts is None:
                         continue
-                    t = float((frame.pts - origin) * stream.time_base)
-                    if t0 is None and start:
-                        # after a seek the index is unknown; count from the stream rate
-                        rate = float(stream.average_rate or 0) or None
-                        index = int(round(t * rate)) if rate else index
-                    t0 = t
-                    last_t = t
-                    yield index, t, frame
+                    if high_pts is not None and frame.pts < high_pts:
+                        self.retimed += 1
+                    high_pts = frame.pts if high_pts is None else max(high_pts, frame.pts)
+                    pictures.append(frame)
+                    heapq.heappush(times, frame.pts)
+                    if len(pictures) >= REORDER_WINDOW:
+                        yield hand_on()
+                while pictures:
+                    yield hand_on()
             except av.error.FFmpegError as exc:
                 raise StreamProblem(
                     last_t, f"{self.path}: decoding failed ({_av_message(exc)})"
@@ -214,7 +256,8 @@ class VideoFileSource(_Source):
                 and self.opts.end is None
                 and last_t < stated - 3 * frame_time - 0.05
             ):
-                # FFmpeg stops quietly at a cut-off end: compare with what the file states
+                # FFmpeg stops quietly at a cut-off end: compare the highest time seen
+                # with what the file states
                 raise StreamProblem(
                     last_t,
                     f"{self.path}: the video ends before its stated "
@@ -289,13 +332,27 @@ class ImageSequenceSource(_Source):
         return img, None
 
 
+def _quiet_capture(spec: str | int) -> cv2.VideoCapture:
+    """``cv2.VideoCapture(spec)`` without OpenCV's ``[ WARN ]`` lines on stderr for a
+    camera that is not there (flowdir's own error says so, once)."""
+    logging = getattr(getattr(cv2, "utils", None), "logging", None)
+    if logging is None:  # pragma: no cover - every OpenCV 4 has it
+        return cv2.VideoCapture(spec)
+    level = logging.getLogLevel()
+    logging.setLogLevel(logging.LOG_LEVEL_ERROR)
+    try:
+        return cv2.VideoCapture(spec)
+    finally:
+        logging.setLogLevel(level)
+
+
 class CameraSource(_Source):
     """A camera index or network stream through OpenCV, timed by the wall clock."""
 
     def __init__(self, spec: str | int, opts: _Options) -> None:
         self.opts = opts
         self.spec = spec
-        self.cap = cv2.VideoCapture(spec)
+        self.cap = _quiet_capture(spec)
         if not self.cap.isOpened():
             raise FlowdirError(f"{spec}: cannot open the camera or stream")
         w = int(self.cap.get(cv2.CAP_PROP_FRAME_WIDTH))
