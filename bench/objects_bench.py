@@ -7,8 +7,9 @@ refinement) → :class:`~flowdir.objects.Tracker` → :class:`~flowdir.objects.L
 
 Columns: worst object's median direction error (deg) and speed error (per pair and
 of its track), whether every line count is exact, id switches per 100
-object-pairs, and ms per pair for the flow and for objects (segment + track +
-count); "share" is objects / flow, target ≲ 0.2. ``--size 640x480`` scales the
+object-pairs, and CPU ms (process time, OpenCV on one thread, so a loaded shared
+machine distorts it less than wall time) per pair for the flow and for objects
+(segment + track + count); "share" is objects / flow, target ≲ 0.2. ``--size 640x480`` scales the
 scene (objects and speeds ×2) to time the cost target at 640×480.
 
 Run:  .venv/bin/python bench/objects_bench.py [--crf 18 23 28 35] [--size 320x240]
@@ -61,13 +62,13 @@ def run(scene: ObjectScene, lines: list[CountingLine], crf: int, tmp: Path) -> d
     dets, tracked = [], []
     t_flow = t_obj = 0.0
     for k in range(len(gray) - 1):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         flow = estimate(gray[k], gray[k + 1], method="fast", dt=times[k + 1] - times[k])
-        t1 = time.perf_counter()
+        t1 = time.process_time()
         objs = segment(flow, frames=(gray[k], gray[k + 1]))
         live = tracker.update(objs, t=times[k])
         counter.update(live, t=times[k])
-        t2 = time.perf_counter()
+        t2 = time.process_time()
         t_flow += t1 - t0
         t_obj += t2 - t1
         dets.append(objs)

@@ -7,7 +7,7 @@ import pytest
 
 from flowdir.estimators import estimate
 from flowdir.field import FlowField
-from flowdir.motion import FlowdirError
+from flowdir.motion import FlowdirError, angle_difference
 from flowdir.objects import CountingLine, LineCounter, Tracker, segment
 from flowdir.objects.synthetic import ObjectScene, read_gray, score
 
@@ -92,8 +92,10 @@ def test_side_by_side_opposite_objects_are_two(tmp_path, frames, runs):
     objs = segment(estimate(g0, g1, method="fast", dt=0.04), frames=(g0, g1))
     lane = [o for o in objs if 50 < o.centroid[1] < 120]
     assert len(lane) == 2
-    dirs = sorted(round(o.direction) for o in lane)
-    assert abs(dirs[0]) <= 2 and abs(abs(dirs[1]) - 180) <= 2
+    right = [o for o in lane if abs(angle_difference(o.direction, 0.0)) <= 2]
+    left = [o for o in lane if abs(angle_difference(o.direction, 180.0)) <= 2]
+    assert len(right) == len(left) == 1
+    assert right[0].centroid[1] < 85 < left[0].centroid[1]  # the upper lane goes right
 
 
 def test_split_needs_disagreeing_directions():

@@ -169,7 +169,7 @@ def moving_cells(
             m = cv2.resize(m8 * np.uint8(255), (ws, hs), interpolation=cv2.INTER_AREA) >= 128
         return m
     if floor is None:
-        floor = max(0.5, estimate_noise_floor(FlowField(dx, dy)))
+        floor = _default_floor(dx, dy)
     return (dx * dx + dy * dy) > float(floor) ** 2
 
 
@@ -203,7 +203,9 @@ def segment(
     min_area : float
         Drop objects smaller than this, px² of the source image.
     min_speed : float
-        Drop objects slower than this, px/s (px/pair without ``dt``).
+        Drop objects slower than this, px/s (px/pair without ``dt``). An object whose
+        own (refined) displacement is not above the moving floor (0.5 px per pair
+        with a ``mask``) is dropped too: debris at the edge of what moves.
     split_angle : float
         Split a region in two when 2-means on its velocities gives halves whose
         directions differ by more than this (degrees).
@@ -234,13 +236,18 @@ def segment(
     step = _step(step)
     dt = flow.dt if flow.dt is not None else 1.0
     dx, dy = coarse_flow(flow, step=step, camera=camera)
+    if mask is None and floor is None:
+        floor = _default_floor(dx, dy)
     moving = moving_cells(dx, dy, mask=mask, step=step, floor=floor)
+    # An object must itself move: its mean displacement above the floor (0.5 px with a mask).
+    least = max(min_speed * dt, floor if mask is None else 0.5)
     # Closing bridges one-cell holes for connectivity only; the statistics use moving cells.
     m8 = cv2.morphologyEx(moving.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     n, labels, stats, _ = cv2.connectedComponentsWithStats(m8, connectivity=8)
     min_cells = max(1, int(math.ceil(min_area / (step * step))))
     grays = None if frames is None else (_gray(frames[0]), _gray(frames[1]))
     out: list[MovingObject] = []
+    pieces: list[tuple[NDArray[np.bool_], tuple[int, int]]] = []
     for k in range(1, n):
         if stats[k, cv2.CC_STAT_AREA] < min_cells:
             continue
@@ -251,20 +258,27 @@ def segment(
         for piece, (ox, oy) in _split(
             sub, dx[y : y + h, x : x + w], dy[y : y + h, x : x + w], min_cells, split_angle, depth=3
         ):
-            obj = _describe(
-                piece,
-                dx[y + oy :, x + ox :],
-                dy[y + oy :, x + ox :],
-                (x + ox, y + oy),
-                step,
-                dt,
-                reference,
-                grays,
-            )
-            if obj.speed >= min_speed:
-                out.append(obj)
+            pieces.append((piece, (x + ox, y + oy)))
+    refined = _refine(pieces, dx, dy, step, grays) if grays is not None and pieces else None
+    for i, (piece, (x, y)) in enumerate(pieces):
+        obj = _describe(
+            piece,
+            dx[y:, x:],
+            dy[y:, x:],
+            (x, y),
+            step,
+            dt,
+            reference,
+            None if refined is None else refined[i],
+        )
+        if obj.speed * dt > least:
+            out.append(obj)
     out.sort(key=lambda o: -o.area)
     return out
+
+
+def _default_floor(dx: NDArray[np.float32], dy: NDArray[np.float32]) -> float:
+    return max(0.5, estimate_noise_floor(FlowField(dx, dy)))
 
 
 def _step(step: int) -> int:
@@ -286,6 +300,10 @@ def _split(
     if depth == 0 or ys.size < 2 * min_cells:
         return [(sub, (0, 0))]
     v = np.stack([dx[ys, xs], dy[ys, xs]], axis=1).astype(np.float32)
+    # Mean resultant length: two equal halves θ apart give cos(θ/2); above that, no split.
+    r = float(np.hypot(*v.sum(axis=0))) / max(float(np.hypot(v[:, 0], v[:, 1]).sum()), 1e-12)
+    if r > math.cos(math.radians(split_angle) / 2):
+        return [(sub, (0, 0))]
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 10, 0.01)
     # Start from the two most different directions' ends: deterministic, no RNG.
     _, lab, centres = cv2.kmeans(v, 2, None, crit, 2, cv2.KMEANS_PP_CENTERS)
@@ -323,24 +341,23 @@ def _describe(
     step: int,
     dt: float,
     reference: str,
-    grays: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None,
+    refined: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
 ) -> MovingObject:
     ys, xs = np.nonzero(piece)
     n = int(ys.size)
-    ddx = dx[ys, xs].astype(np.float64)
-    ddy = dy[ys, xs].astype(np.float64)
-    if grays is not None:
-        ddx, ddy = _refine(piece, dx, dy, origin, step, grays, ddx, ddy)
-    m = int(ddx.size)
-    sx, sy = float(ddx.sum()), float(ddy.sum())
-    lengths = np.hypot(ddx, ddy)
-    cm = circular.from_sums(sx, sy, float(lengths.sum()), m, reference=reference)
-    if grays is not None:  # robust: the points' median displacement
-        mx, my = float(np.median(ddx)), float(np.median(ddy))
-        cm = circular.from_sums(mx * m, my * m, float(lengths.sum()), m, reference=reference)
-        vx, vy = mx / dt, my / dt
+    if refined is None:
+        ddx = dx[ys, xs].astype(np.float64)
+        ddy = dy[ys, xs].astype(np.float64)
     else:
-        vx, vy = sx / m / dt, sy / m / dt
+        ddx, ddy = refined
+    m = int(ddx.size)
+    lengths = np.hypot(ddx, ddy)
+    if refined is not None:  # robust: the points' median displacement
+        mx, my = float(np.median(ddx)), float(np.median(ddy))
+    else:
+        mx, my = float(ddx.mean()), float(ddy.mean())
+    cm = circular.from_sums(mx * m, my * m, float(lengths.sum()), m, reference=reference)
+    vx, vy = mx / dt, my / dt
     speed_std = float(lengths.std()) / dt
     x0, y0 = origin
     x_min, x_max, y_min, y_max = int(xs.min()), int(xs.max()), int(ys.min()), int(ys.max())
@@ -371,10 +388,11 @@ def _describe(
 _LK = dict(
     winSize=(9, 9),
     maxLevel=1,
-    criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 20, 0.01),
+    criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 10, 0.02),
     flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
 )
-_MAX_POINTS = 64
+_MAX_POINTS = 24
+_K3 = np.ones((3, 3), np.uint8)
 
 
 def _gray(img: Any) -> NDArray[np.uint8]:
@@ -387,30 +405,37 @@ def _gray(img: Any) -> NDArray[np.uint8]:
 
 
 def _refine(
-    piece: NDArray[np.bool_],
+    pieces: list[tuple[NDArray[np.bool_], tuple[int, int]]],
     dx: NDArray[np.float32],
     dy: NDArray[np.float32],
-    origin: tuple[int, int],
     step: int,
     grays: tuple[NDArray[np.uint8], NDArray[np.uint8]],
-    ddx: NDArray[np.float64],
-    ddy: NDArray[np.float64],
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Per-point displacements (px per pair) of the object's core by Lucas–Kanade."""
-    core = cv2.erode(np.pad(piece, 1).astype(np.uint8), np.ones((3, 3), np.uint8))[1:-1, 1:-1]
-    ys, xs = np.nonzero(core)
-    if ys.size < 4:
-        ys, xs = np.nonzero(piece)
-    if ys.size > _MAX_POINTS:
-        keep = np.linspace(0, ys.size - 1, _MAX_POINTS).round().astype(int)
-        ys, xs = ys[keep], xs[keep]
-    x0, y0 = origin
-    p0 = np.stack([(x0 + xs) * step + (step - 1) / 2.0, (y0 + ys) * step + (step - 1) / 2.0], 1)
-    p0 = p0.astype(np.float32).reshape(-1, 1, 2)
-    d = np.stack([dx[ys, xs], dy[ys, xs]], 1).astype(np.float32).reshape(-1, 1, 2)
+) -> list[tuple[NDArray[np.float64], NDArray[np.float64]] | None]:
+    """Per-point displacements (px per pair) of each piece's core by Lucas–Kanade, in
+    one call for all pieces (the image pyramids are built once)."""
+    p0s, ds, counts = [], [], []
+    for piece, (x0, y0) in pieces:
+        core = cv2.erode(piece.astype(np.uint8), _K3, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        ys, xs = np.nonzero(core)
+        if ys.size < 4:
+            ys, xs = np.nonzero(piece)
+        if ys.size > _MAX_POINTS:
+            keep = np.linspace(0, ys.size - 1, _MAX_POINTS).round().astype(int)
+            ys, xs = ys[keep], xs[keep]
+        gx, gy = x0 + xs, y0 + ys
+        p0s.append(np.stack([gx * step + (step - 1) / 2.0, gy * step + (step - 1) / 2.0], 1))
+        ds.append(np.stack([dx[gy, gx], dy[gy, gx]], 1))
+        counts.append(ys.size)
+    p0 = np.concatenate(p0s).astype(np.float32).reshape(-1, 1, 2)
+    d = np.concatenate(ds).astype(np.float32).reshape(-1, 1, 2)
     p1, status, _ = cv2.calcOpticalFlowPyrLK(grays[0], grays[1], p0, p0 + d, **_LK)
+    disp = (p1 - p0).reshape(-1, 2).astype(np.float64)
     ok = status.ravel() == 1
-    if ok.sum() < 3:
-        return ddx, ddy
-    disp = (p1 - p0).reshape(-1, 2)[ok].astype(np.float64)
-    return disp[:, 0], disp[:, 1]
+    out: list[tuple[NDArray[np.float64], NDArray[np.float64]] | None] = []
+    start = 0
+    for c in counts:
+        sel = slice(start, start + c)
+        start += c
+        good = disp[sel][ok[sel]]
+        out.append((good[:, 0], good[:, 1]) if len(good) >= 3 else None)
+    return out
