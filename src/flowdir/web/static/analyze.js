@@ -157,6 +157,8 @@
     state.upload = null;
     clearFrame();
     showError("video-file", "");
+    formError("");
+    forgetResults();
     $("upload-status").hidden = false;
     $("upload-progress").value = 0;
     $("upload-text").textContent = `Uploading ${file.name} …`;
@@ -172,6 +174,7 @@
       $("upload-status").hidden = true;
       const answer = xhr.response || { message: `The server answered ${xhr.status}.` };
       if (xhr.status !== 201) {
+        forgetResults(); // a job that ended during the upload must not look like this file's results
         showError("video-file", answer.message);
         return;
       }
@@ -549,6 +552,14 @@
     $("alerts").hidden = true;
     $("downloads").hidden = true;
     for (const id of ["pic-color", "pic-arrows", "pic-rose"]) $(id).removeAttribute("src");
+  }
+
+  // A new file was chosen: what is on screen belongs to the previous source. A job still
+  // running keeps its results (they arrive for the source it was started on).
+  function forgetResults() {
+    if (state.job || $("start-button").disabled) return;
+    clearResults();
+    busy(false);
   }
 
   function headline({ direction, words, reference, speed, unit, coherence, extraLabel, extra }) {

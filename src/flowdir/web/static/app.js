@@ -22,6 +22,9 @@
     "example-drone": { dx: "-10", dy: "15", fps: "30", reference: "down-cw", "y-axis": "down" },
   };
   const TEXT_INPUTS = ["dx", "dy", "dt", "fps", "sigma"];
+  const START_TEXT = "Enter Δx, Δy and Δt — or try an example.";
+  // Below this width the results sit under the form (style.css: .layout).
+  const STACKED = "(max-width: 940px)";
   const HINTS = {};
   const NUMBER = /^[+-]?(\d+(\.\d*)?|\.\d+)(e[+-]?\d+)?$/i;
   // What a number looks like while it is being typed ("-", "1.", "2e"): no error yet.
@@ -122,7 +125,9 @@
     return { body, errors };
   }
 
+  // Returns the ids whose message is now shown, in the order of the form.
   function showErrors(errors, all) {
+    const shownIds = [];
     for (const id of [...TEXT_INPUTS, "reference", "y-axis", "range"]) {
       const box = $(`${id}-error`);
       // Untouched empty fields stay quiet while typing; Calculate shows everything.
@@ -131,8 +136,27 @@
       box.textContent = visible ? errors[id] : "";
       box.hidden = !visible;
       $(id).setAttribute("aria-invalid", visible ? "true" : "false");
+      if (visible) shownIds.push(id);
     }
     formError("");
+    return shownIds;
+  }
+
+  // What the results panel says while there is no result: the problem the form shows
+  // (the same words as next to the field), else what is still missing.
+  function pendingText(errors, shownIds) {
+    if (shownIds.length) {
+      const more = shownIds.length - 1;
+      return errors[shownIds[0]] + (more ? ` (and ${more} more ${more === 1 ? "problem" : "problems"} above)` : "");
+    }
+    const empty = (id) => $(id).value.trim() === "";
+    const missing = [];
+    if (empty("dx")) missing.push("Δx");
+    if (empty("dy")) missing.push("Δy");
+    if (empty("dt") && empty("fps")) missing.push("Δt (or the frame rate)");
+    if (missing.length === 3) return START_TEXT;
+    if (missing.length) return `Enter ${missing.join(" and ")} to see the result.`;
+    return "Finish the number you are typing to see the result.";
   }
 
   function showError(id, message) {
@@ -149,13 +173,15 @@
 
   // --- talking to the server ------------------------------------------------------
 
-  async function update(all = false) {
+  // all: show every problem (Calculate, an example); reveal: bring the results into view
+  // when they sit below the form (a narrow screen).
+  async function update(all = false, reveal = false) {
     clearTimeout(timer);
     const { body, errors } = readForm();
-    showErrors(errors, all);
+    const shownIds = showErrors(errors, all);
     if (Object.keys(errors).length) {
       seq += 1; // drop any answer still on its way
-      clearResults();
+      clearResults(pendingText(errors, shownIds), shownIds.length > 0);
       return;
     }
     const mine = ++seq;
@@ -174,13 +200,13 @@
       answer = await r.json().catch(() => ({ message: `The server answered ${r.status} ${r.statusText}.` }));
     } catch (err) {
       if (err.name === "AbortError" || mine !== seq) return;
-      clearResults();
+      clearResults("No result: the server could not be reached.", true);
       formError(`Could not reach the flowdir server (${err.message}). Is “flowdir serve” running?`);
       return;
     }
     if (mine !== seq) return;
     if (!ok) {
-      clearResults();
+      clearResults(answer.message || "The server could not compute this.", true);
       const id = INPUT_OF[answer.field];
       if (id) {
         showError(id, answer.message);
@@ -190,6 +216,15 @@
       return;
     }
     render(answer, body);
+    if (reveal) revealResults();
+  }
+
+  function revealResults() {
+    if (!window.matchMedia(STACKED).matches) return;
+    const box = $("results").getBoundingClientRect();
+    if (box.top >= 0 && box.top <= window.innerHeight * 0.25) return; // already in view
+    const smooth = !window.matchMedia("(prefers-reduced-motion: reduce)").matches;
+    $("results").scrollIntoView({ block: "start", behavior: smooth ? "smooth" : "auto" });
   }
 
   function later() {
@@ -199,12 +234,13 @@
 
   // --- showing results ---------------------------------------------------------------
 
-  function clearResults() {
+  function clearResults(message = START_TEXT, problem = false) {
     last = null;
     const d = $("direction");
     d.textContent = "—";
     d.classList.remove("undefined");
-    $("direction-words").textContent = "Enter Δx, Δy and Δt — or try an example.";
+    $("direction-words").textContent = message;
+    $("direction-words").classList.toggle("problem", problem);
     $("direction-ref").textContent = "";
     for (const id of ["vx", "vy", "speed"]) $(id).textContent = "—";
     $("formulas").replaceChildren(html("li", "muted", "The formulas appear here with your numbers."));
@@ -228,6 +264,7 @@
 
   function render(d, body) {
     last = { answer: d, body };
+    $("direction-words").classList.remove("problem");
     const dir = $("direction");
     if (d.direction_deg === null) {
       dir.textContent = "undefined — no motion";
@@ -456,6 +493,16 @@
 
   // --- wiring ------------------------------------------------------------------------
 
+  // A link to a help topic (or to an entry inside one) unfolds it.
+  function openHelpTopic() {
+    const id = decodeURIComponent(window.location.hash.slice(1));
+    const target = id && document.getElementById(id);
+    const topic = target && target.closest("details");
+    if (!topic || topic.open) return;
+    topic.open = true;
+    target.scrollIntoView();
+  }
+
   function setValues(values) {
     for (const [id, v] of Object.entries(values)) $(id).value = v;
   }
@@ -482,7 +529,7 @@
     HINTS.dt = $("dt-hint").textContent;
     $("form").addEventListener("submit", (e) => {
       e.preventDefault();
-      update(true);
+      update(true, true);
     });
     for (const id of TEXT_INPUTS) {
       $(id).addEventListener("input", () => {
@@ -514,11 +561,13 @@
       $(id).addEventListener("click", () => {
         setValues({ ...DEFAULTS, ...values });
         syncHints();
-        update(true);
+        update(true, true);
       });
     }
     syncHints();
     clearResults();
+    openHelpTopic();
+    window.addEventListener("hashchange", openHelpTopic);
     fetch("/api/v1/info")
       .then((r) => r.json())
       .then((info) => {
