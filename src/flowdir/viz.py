@@ -29,6 +29,7 @@ __all__ = [
     "flow_with_legend",
     "pair_pictures",
     "png_bytes",
+    "picture_format",
     "rose",
     "save_png",
     "timeline",
@@ -412,11 +413,34 @@ def pair_pictures(
     return out
 
 
+#: Picture formats by file suffix, as matplotlib names them.
+PICTURE_FORMATS = {".png": "png", ".jpg": "jpeg", ".jpeg": "jpeg"}
+
+
+def picture_format(path: str | Path, *, what: str = "plot") -> str:
+    """The format a picture's suffix names (``"png"`` or ``"jpeg"``); an unknown
+    suffix is a :class:`FlowdirError` naming ``what`` and the suffixes known."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in PICTURE_FORMATS:
+        raise FlowdirError(
+            f"{what} {path}: the suffix names the picture's format; use "
+            f"{', '.join(PICTURE_FORMATS)} (got {suffix or 'none'})"
+        )
+    return PICTURE_FORMATS[suffix]
+
+
 def save_png(path: str | Path, image: RGB) -> Path:
-    """Write an RGB image as PNG; the error names the file when it cannot be written."""
+    """Write an RGB image as PNG (as JPEG for a ``.jpg``/``.jpeg`` name); the error
+    names the file when it cannot be written."""
     p = Path(path)
     try:
-        p.write_bytes(png_bytes(image))
+        if p.suffix.lower() in (".jpg", ".jpeg"):
+            _, buf = cv2.imencode(
+                ".jpg", cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR)
+            )
+            p.write_bytes(buf.tobytes())
+        else:
+            p.write_bytes(png_bytes(image))
     except OSError as exc:
         raise FlowdirError(f"{p}: cannot write the image ({exc.strerror})") from None
     return p
@@ -434,8 +458,12 @@ def timeline(
 
     The direction panel plots points, not a line, so a direction that crosses
     ±180° is not drawn as a jump across the panel; the smoothed direction is a
-    line broken where it wraps.
+    line broken where it wraps. Its axis spans one turn centred on the mean
+    direction, labelled with unwrapped values and, where they differ, the same
+    direction as it is reported (``225 (=-135)``). With ``path`` the picture is
+    saved in the format its suffix names (.png, .jpg or .jpeg) and closed.
     """
+    fmt = picture_format(path) if isinstance(path, str | Path) else "png"
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -469,13 +497,14 @@ def timeline(
         sm_line[1:][jumps] = np.nan  # break the line where it wraps
         ax1.plot(t, sm_line, "-", lw=1.2, color="tab:orange", label="smoothed")
     ax1.set_ylim(center - 180, center + 180)
-    ax1.set_yticks(np.arange(center - 180, center + 181, 45))
-    ax1.set_yticklabels(
-        [
-            f"{float(motion.angle_difference(v, 0)):.0f}"
-            for v in np.arange(center - 180, center + 181, 45)
-        ]
-    )
+    ticks = np.arange(center - 180, center + 181, 45)
+    ax1.set_yticks(ticks)
+    # one turn, labelled as one: the unwrapped value, and the reported one where it differs
+    labels = []
+    for v in ticks:
+        w = float(motion.angle_difference(v, 0))
+        labels.append(f"{v:.0f}" if w == v else f"{v:.0f} (={w:.0f})")
+    ax1.set_yticklabels(labels)
     ax1.set_ylabel(f"direction (°)\n{ref}")
     ax1.legend(loc="upper right", fontsize=8)
     ax2.plot(t, sp, "-", color="tab:green")
@@ -498,7 +527,7 @@ def timeline(
     fig.tight_layout()
     if path is not None:
         try:
-            fig.savefig(path, format="png", dpi=100)
+            fig.savefig(path, format=fmt, dpi=100)
         finally:
             plt.close(fig)
     return fig

@@ -91,7 +91,7 @@ def _print_calc(r: dict[str, Any]) -> None:
     direction = (
         "undefined (no motion)"
         if r["direction_deg"] is None
-        else (f"{r['direction_deg']:.2f}°{pm_d}")
+        else (f"{_angle_text(r['direction_deg'], r['range'])}°{pm_d}")
     )
     time = "per frame (no --dt/--fps)" if r["dt"] is None else f"{_fmt(r['dt'])} s"
     rows = [
@@ -106,6 +106,18 @@ def _print_calc(r: dict[str, Any]) -> None:
         ("compass", f"{r['compass']} / {r['compass16']}" if r["moving"] else "—"),
     ]
     click.echo("\n".join(f"{k:<10} {v}" for k, v in rows))
+
+
+def _angle_text(deg: float, angle_range: str) -> str:
+    """``deg`` to two decimals as its range writes it: a tiny negative angle is
+    ``0.00`` (not ``-0.00``), and rounding stays in the range (``-179.999`` in the
+    signed range is ``180.00``, ``359.999`` in the unsigned one ``0.00``)."""
+    v = round(float(deg), 2)
+    if angle_range == "signed" and v <= -180:
+        v += 360
+    elif angle_range == "unsigned" and v >= 360:
+        v -= 360
+    return f"{v + 0.0:.2f}"  # + 0.0 turns -0.0 into 0.0
 
 
 _CSV_BATCH = 65536

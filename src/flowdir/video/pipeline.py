@@ -26,7 +26,7 @@ from .._results import RowWriter, write_rows
 from ..field import FlowField, FlowStats, grid_regions
 from ..motion import FlowdirError
 from .annotate import AnnotatedWriter
-from .options import AnalysisOptions, check_in_frame, resolve
+from .options import AnalysisOptions, OptionError, check_in_frame, resolve
 from .results import (
     EVENT_COLUMNS,
     ROW_COLUMNS,
@@ -277,14 +277,15 @@ def track(
 def _expected_pairs(src: _Source) -> int | None:
     """The pairs a source will give with its start, end, step and max_frames (None: unknown)."""
     info, o = src.info, src.opts
-    kept = None  # frames kept
+    kept = None  # frames kept; a frame's index from its time, with a quarter frame of
+    # slack (a short clip's average rate is a little off: 20 frames at 25 fps read 25.2)
     if info.frames is not None and (info.fps or (o.start is None and o.end is None)):
-        first = math.ceil(o.start * info.fps - 1e-9) if o.start and info.fps else 0
+        first = math.ceil(o.start * info.fps - 0.25) if o.start and info.fps else 0
         left = info.frames - first
         kept = (left - 1) // o.step + 1 if left > 0 else 0
         if o.end is not None and info.fps:
             # kept frames before `end`, and the one at or after it that closes the last pair
-            before = max(0, math.ceil((math.ceil(o.end * info.fps - 1e-9) - first) / o.step))
+            before = max(0, math.ceil((math.ceil(o.end * info.fps - 0.25) - first) / o.step))
             kept = min(kept, before + 1)
     if o.max_frames is not None:
         kept = o.max_frames if kept is None else min(kept, o.max_frames)
@@ -364,6 +365,13 @@ def analyze_video(
         A bad option (``.field`` names it), before anything is read.
     """
     o = resolve(options, kwargs)
+    if plot is not None:  # a picture format the suffix names, before the work
+        from .. import viz
+
+        try:
+            viz.picture_format(plot)
+        except FlowdirError as exc:
+            raise OptionError("plot", str(exc)) from None
     m_per_px = o.m_per_px
     reference = o.reference
     src = open_source(
