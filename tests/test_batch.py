@@ -464,3 +464,220 @@ def test_cli_ctrl_c_then_resume(cluster, tmp_path):
     res = batch.run([path], out=out, scheduler=cluster, method="dis-medium", chunk_seconds=0.3)
     assert res.chunks_reused >= 1 and res.summaries[0]["status"] == "ok"
     assert [r["pair"] for r in dataset_rows(out, path)] == list(range(75))
+
+
+# --- issue 15: hardening -----------------------------------------------------------------
+
+
+def _hold_lock(out):
+    """A process that holds OUT's lock (as a running batch does) until killed."""
+    code = (
+        "import fcntl, json, os, socket, sys, time\n"
+        "f = open(sys.argv[1] + '/.flowdir-batch.lock', 'a+')\n"
+        "fcntl.flock(f, fcntl.LOCK_EX)\n"
+        "f.truncate(0); f.write(json.dumps({'pid': os.getpid(), 'host': socket.gethostname(),"
+        " 'started': '2024-01-02T03:04:05+00:00'})); f.flush()\n"
+        "print('locked', flush=True); time.sleep(120)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "locked"
+    return p
+
+
+def test_a_second_run_on_the_same_out_is_refused(clips, tmp_path):
+    out = tmp_path / "ds"
+    out.mkdir()
+    holder = _hold_lock(out)
+    try:
+        with pytest.raises(FlowdirError, match="in use by another flowdir batch run") as e:
+            batch.run([clips["right"]], out=out, **OPTS)
+        assert str(out) in str(e.value) and f"pid {holder.pid}" in str(e.value)
+        assert "since 2024-01-02T03:04:05" in str(e.value)
+        p = run_cli(clips["right"], "--out", out, "--workers", "1")  # the command: one line, 2
+        assert p.returncode == 2, p.stderr
+        lines = p.stderr.strip().splitlines()
+        assert len(lines) == 1 and str(out) in lines[0] and f"pid {holder.pid}" in lines[0]
+    finally:
+        holder.kill()
+        holder.wait()
+    assert not (out / "summary").exists()  # nothing was touched
+
+
+def test_a_stale_lock_is_taken_over(tmp_path):
+    from flowdir.batch import runner
+
+    out = tmp_path / "ds"
+    out.mkdir()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()  # a pid that no longer runs
+    import socket
+
+    (out / runner.LOCK_NAME).write_text(
+        f'{{"pid": {dead.pid}, "host": "{socket.gethostname()}", "started": "2024-01-01T00:00"}}'
+    )
+    said = []
+    with runner._locked(out, said.append) as me:
+        assert me["pid"] == os.getpid()
+        assert f'"pid": {os.getpid()}' in (out / runner.LOCK_NAME).read_text()
+    assert len(said) == 1 and "took over the stale lock" in said[0] and str(dead.pid) in said[0]
+    with runner._locked(out, said.append):  # a clean end leaves no record: quiet next time
+        pass
+    assert len(said) == 1
+    # where flock may not be honoured (a network file system) the record still guards
+    (out / runner.LOCK_NAME).write_text('{"pid": 1, "host": "elsewhere.example", "started": "x"}')
+    with pytest.raises(FlowdirError, match=r"another host .*elsewhere\.example"):
+        with runner._locked(out, said.append):
+            pass
+
+
+def _finished_video(clip, out, opts=OPTS):
+    """One video run by calling its tasks directly (no cluster): (job, workdir, chunk metas)."""
+    from flowdir.batch import plan, store, tasks
+
+    job = plan.Job.make(str(clip), dict(opts))
+    probe = tasks._probe(job)
+    p = plan._plan(job, probe, 0.3)
+    work = str(store._workdir(out, job, p))
+    metas = [tasks._chunk_task(job, k, a, b, work, str(out)) for k, (a, b) in enumerate(p)]
+    return job, work, metas
+
+
+def test_finishing_a_video_is_idempotent(clips, tmp_path, monkeypatch):
+    from flowdir.batch import runner, tasks
+
+    out = tmp_path / "ds"
+    job, work, metas = _finished_video(clips["right"], out)
+    assert len(metas) >= 2
+    other = out / "_work" / job.video / "another-plan"  # another run's chunks (another plan)
+    other.mkdir(parents=True)
+    (other / "chunk-00000.parquet").write_bytes(b"theirs")
+    first = tasks._finish_task(job, work, str(out), *metas)
+    assert first["status"] == "ok"
+    assert (other / "chunk-00000.parquet").read_bytes() == b"theirs"  # never deleted
+    files = sorted(out.glob("*/video=*/part-0.parquet"))
+    stamps = [f.stat().st_mtime_ns for f in files]
+    # the same finish task again (Dask ran it twice): the ok result is left intact
+    assert tasks._finish_task(job, work, str(out), *metas)["status"] == "ok"
+    # a twin that checked before the other finished, then found the chunks gone
+    real = tasks._done
+    calls = []
+
+    def late(out_, job_):
+        calls.append(1)
+        return None if len(calls) == 1 else real(out_, job_)
+
+    monkeypatch.setattr(tasks, "_done", late)
+    again = tasks._finish_task(job, work, str(out), *metas)
+    assert again["status"] == "ok" and again["fingerprint"] == job.fingerprint
+    monkeypatch.setattr(tasks, "_done", real)
+    # the runner's error record (a finish task that failed, a probe) does not replace it
+    assert runner._fail(out, job, "x: the task failed (KilledWorker)")["status"] == "ok"
+    assert [f.stat().st_mtime_ns for f in files] == stamps
+    (s,) = batch.read(out, "summary").to_pylist()
+    assert s["status"] == "ok" and s["error"] is None
+    assert not list(out.rglob(".*.tmp"))
+
+
+def test_error_rows_are_null_and_files_carry_metadata(cluster, clips, tmp_path):
+    import pyarrow.parquet as pq
+
+    junk = tmp_path / "junk.mp4"
+    junk.write_bytes(np.random.default_rng(3).bytes(3000))
+    out = tmp_path / "ds"
+    seen = []
+    res = batch.run(
+        [clips["right"], junk], out=out, scheduler=cluster, progress=seen.append, **OPTS
+    )
+    ok, bad = res.summaries
+    assert ok["status"] == "ok" and bad["status"] == "error"
+    (row,) = [r for r in batch.read(out, "summary").to_pylist() if r["status"] == "error"]
+    stats = ["duration_s", "dominant_direction_deg", "compass", "coherence", "speed"]
+    stats += ["speed_p90", "moving_share", "alerts", "speed_m_s", "speed_km_h"]
+    stats += [f"sector_{s}" for s in ("N", "NE", "E", "SE", "S", "SW", "W", "NW")]
+    for summary in (bad, row):
+        assert {k: summary[k] for k in stats} == dict.fromkeys(stats), summary
+        assert summary["pairs"] == 0
+    # an average over the dataset is the ok video's, not halved by the junk
+    speeds = batch.read(out, "summary").column("speed")
+    assert pa.compute.mean(speeds).as_py() == pytest.approx(ok["speed"])
+    for table in ("rows", "events", "summary"):
+        meta = pq.read_schema(out / table / f"video={ok['video']}" / "part-0.parquet").metadata
+        assert meta[b"flowdir.reference"] == b"right-ccw"
+        assert meta[b"flowdir.source"] == str(clips["right"]).encode()
+        assert meta[b"flowdir.method"] == b"dis-ultrafast"
+        assert meta[b"flowdir.speed_unit"] == b"px/s"
+    meta = pq.read_schema(out / "summary" / f"video={bad['video']}" / "part-0.parquet").metadata
+    assert meta[b"flowdir.source"] == str(junk).encode()
+    # the progress counts the readable videos only
+    assert seen and {p.videos_total for p in seen} == {1} and seen[-1].videos_done == 1
+
+
+def test_summary_line_counts_reused_chunks_as_reused(cluster, clips, tmp_path):
+    out = tmp_path / "ds"
+    path = clips["rev"]
+
+    def stop_after_first_chunk(p):
+        if list(out.glob("_work/*/*/chunk-*.parquet")):
+            raise KeyboardInterrupt
+
+    kw = dict(out=out, scheduler=cluster, chunk_seconds=0.3, **OPTS)
+    with pytest.raises(KeyboardInterrupt):
+        batch.run([path], progress=stop_after_first_chunk, **kw)
+    res = batch.run([path], **kw)
+    (s,) = res.summaries
+    assert res.resumed == [s["video"]] and res.chunks_reused >= 1
+    assert 0 < res.pairs_reused < s["pairs"] and res.pairs == s["pairs"] - res.pairs_reused
+    from flowdir.cli.batch import _print_batch
+
+    lines = []
+    import click
+
+    orig = click.echo
+    try:
+        click.echo = lambda msg="", **k: lines.append(msg)
+        _print_batch(res)
+    finally:
+        click.echo = orig
+    last = lines[-1]
+    assert "1 video: 0 analysed now, 1 resumed" in last, last
+    assert f"{res.chunks_reused} chunks reused" in last and f"{res.pairs} pairs" in last, last
+
+
+def test_cli_ctrl_c_on_a_local_cluster_prints_one_line(tmp_path):
+    path = reversing_clip(tmp_path / "v.mp4", shape=(240, 320))
+    out = tmp_path / "ds"
+    args = ["--out", out, "--workers", "2", "--method", "dis-medium", "--chunk-seconds", "0.3"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flowdir", "batch", str(path), *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group: Ctrl-C in a terminal reaches all of it
+    )
+    deadline = time.time() + 90
+    while time.time() < deadline and not list(out.glob("_work/*/*/chunk-*.parquet")):
+        time.sleep(0.02)
+    time.sleep(0.3)  # tasks are running on both workers
+    os.killpg(proc.pid, signal.SIGINT)  # what the terminal does: the command and its workers
+    _, stderr = proc.communicate(timeout=90)
+    assert proc.returncode == 130, stderr
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    lines = [line for line in lines if "Dask dashboard" not in line]
+    assert len(lines) <= 1, stderr  # with the dashboard line: ≤ 2
+    assert "interrupted" in lines[0] and "run the same command to resume" in lines[0]
+
+
+@pytest.mark.parametrize(
+    ("header", "row", "words"),
+    [
+        (["path", "start"], ["x.mp4", "inf"], ":2: column start must be a finite number"),
+        (["path", "end"], ["x.mp4", "1e400"], ":2: column end must be a finite number"),
+        (["path", "roi"], ["x.mp4", "0,0 1e400,0 5,5"], ":2: column roi"),
+    ],
+)
+def test_manifest_cells_must_be_finite(tmp_path, header, row, words):
+    m = tmp_path / "m.csv"
+    with m.open("w", newline="") as f:
+        csv.writer(f).writerows([header, row])
+    with pytest.raises(FlowdirError, match=re.escape(f"{m}{words}")):
+        batch.find_inputs([m])

@@ -3,10 +3,15 @@
 
 from __future__ import annotations
 
+import contextlib
+import datetime
+import errno
+import json
 import logging
 import math
 import os
 import shutil
+import socket
 import time
 import uuid
 import warnings
@@ -20,7 +25,7 @@ from ..motion import FlowdirError
 from ..video import Expectation
 from .inputs import find_inputs
 from .plan import Job, _plan
-from .store import SUMMARY_COLUMNS, _existing, _remove, _workdir, _write
+from .store import SUMMARY_COLUMNS, _done, _existing, _metadata, _remove, _workdir, _write
 from .tasks import TOPIC, _chunk_task, _finish_task, _probe, _summarize
 
 
@@ -39,16 +44,20 @@ class BatchResult:
     """What :func:`run` returns.
 
     ``summaries``: one per input, in input order (``status`` ``ok`` or ``error``);
-    ``computed``/``skipped``: video ids analysed now / found complete; ``chunks_run``
-    and ``chunks_reused``: chunk tasks that computed / found their file from before.
+    ``computed``/``skipped``: video ids analysed by this run / found complete;
+    ``resumed``: those of ``computed`` that reused chunks of an earlier run;
+    ``chunks_run`` and ``chunks_reused``: chunk tasks that computed / found their file
+    from before; ``pairs_reused``: the pairs of those reused chunks.
     """
 
     out: Path
     summaries: list[dict[str, Any]]
     computed: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
+    resumed: list[str] = field(default_factory=list)
     chunks_run: int = 0
     chunks_reused: int = 0
+    pairs_reused: int = 0
     dashboard: str | None = None
     seconds: float = 0.0
 
@@ -58,9 +67,10 @@ class BatchResult:
 
     @property
     def pairs(self) -> int:
-        """Pairs analysed by this run (not counting the skipped videos)."""
+        """Pairs analysed by this run (not the skipped videos' nor the reused chunks')."""
         done = set(self.computed)
-        return sum(s["pairs"] for s in self.summaries if s["video"] in done)
+        total = sum(s["pairs"] or 0 for s in self.summaries if s["video"] in done)
+        return max(0, total - self.pairs_reused)
 
 
 def run(
@@ -86,6 +96,7 @@ def run(
     m_per_px: float | None = None,
     progress: Callable[[Progress], None] | None = None,
     on_dashboard: Callable[[str], None] | None = None,
+    on_notice: Callable[[str], None] | None = None,
     **params: Any,
 ) -> BatchResult:
     """Analyse many videos on Dask into a Parquet dataset; resumable.
@@ -117,6 +128,9 @@ def run(
         Called with a :class:`Progress` as tasks finish and about twice a second.
     on_dashboard : callable, optional
         Called with the Dask dashboard's address once the cluster is up.
+    on_notice : callable, optional
+        Called with a line worth telling the user (a stale lock taken over);
+        default: a ``UserWarning``.
     **params
         Parameters of the flow method.
 
@@ -125,6 +139,11 @@ def run(
     BatchResult
         A video that cannot be read, or breaks off, has ``status="error"`` and the
         reason in ``error``; the others are unaffected.
+
+    Raises
+    ------
+    FlowdirError
+        A bad option or input, or ``out`` in use by another run (see :class:`OutputBusy`).
 
     Examples
     --------
@@ -176,38 +195,39 @@ def run(
             seen.add(job.video)
             jobs.append(job)
     out_.mkdir(parents=True, exist_ok=True)
-
-    existing = _existing(out_)
-    by_path = {j.path: j.video for j in jobs}
-    for vid, s in existing.items():  # the same file, changed since: drop its old results
-        if s.get("path") in by_path and by_path[s["path"]] != vid:
-            _remove(out_, vid)
-            shutil.rmtree(out_ / "_work" / vid, ignore_errors=True)
-    summaries: dict[str, dict[str, Any]] = {}
-    todo = []
-    for job in jobs:
-        s = existing.get(job.video)
-        if s and s.get("status") == "ok" and s.get("fingerprint") == job.fingerprint:
-            summaries[job.video] = s
-        else:
-            todo.append(job)
-    result = BatchResult(out_, [], skipped=[j.video for j in jobs if j.video in summaries])
-    if todo:
-        _compute(
-            todo,
-            out_,
-            summaries,
-            result,
-            scheduler=scheduler,
-            workers=workers,
-            chunk_seconds=chunk_seconds,
-            progress=progress,
-            on_dashboard=on_dashboard,
-        )
-    try:
-        (out_ / "_work").rmdir()  # only when empty: nothing left in progress
-    except OSError:
-        pass
+    notice = on_notice or (lambda msg: warnings.warn(msg, UserWarning, stacklevel=3))
+    with _locked(out_, notice):
+        existing = _existing(out_)
+        by_path = {j.path: j.video for j in jobs}
+        for vid, s in existing.items():  # the same file, changed since: drop its old results
+            if s.get("path") in by_path and by_path[s["path"]] != vid:
+                _remove(out_, vid)
+                shutil.rmtree(out_ / "_work" / vid, ignore_errors=True)
+        summaries: dict[str, dict[str, Any]] = {}
+        todo = []
+        for job in jobs:
+            s = existing.get(job.video)
+            if s and s.get("status") == "ok" and s.get("fingerprint") == job.fingerprint:
+                summaries[job.video] = s
+            else:
+                todo.append(job)
+        result = BatchResult(out_, [], skipped=[j.video for j in jobs if j.video in summaries])
+        if todo:
+            _compute(
+                todo,
+                out_,
+                summaries,
+                result,
+                scheduler=scheduler,
+                workers=workers,
+                chunk_seconds=chunk_seconds,
+                progress=progress,
+                on_dashboard=on_dashboard,
+            )
+        try:
+            (out_ / "_work").rmdir()  # only when empty: nothing left in progress
+        except OSError:
+            pass
     result.summaries = [summaries[j.video] for j in jobs]
     result.seconds = time.perf_counter() - t0
     return result
@@ -233,7 +253,11 @@ def _client(scheduler: Any, workers: int | None) -> tuple[Any, Any]:
     with warnings.catch_warnings():  # "port 8787 is in use": it takes another, in the link
         warnings.simplefilter("ignore", UserWarning)
         cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            silence_logs=logging.ERROR,
+            preload=["flowdir.batch.tasks"],  # workers ignore Ctrl-C: this process stops them
         )
     return Client(cluster, set_as_default=False), cluster
 
@@ -270,6 +294,7 @@ def _compute(
         client.subscribe_topic(TOPIC, on_event)
         probes = client.map(_probe, todo, key=[f"probe-{j.video}-{token}" for j in todo])
         pairs_total = 0
+        readable = 0  # the progress counts the videos that can be read, not all inputs
         for job, fut in zip(todo, probes, strict=True):
             try:
                 probe = fut.result()
@@ -278,6 +303,7 @@ def _compute(
             if probe.get("error"):
                 summaries[job.video] = _fail(out, job, probe["error"])
                 continue
+            readable += 1
             step = int(job.options.get("step", 1))
             if probe.get("frames"):
                 pairs_total += max(0, (probe["frames"] - 1) // step)
@@ -297,13 +323,14 @@ def _compute(
             futures.update((c, ("chunk", job)) for c in chunks)
             futures[fin] = ("finish", job)
         result.computed = [j.video for j in todo]
-        done = len(todo) - sum(kind == "finish" for kind, _ in futures.values())
+        done = 0
+        reused: set[str] = set()
         finished_pairs: dict[tuple[str, int], int] = {}
 
         def report() -> None:
             if progress is not None:
                 pairs = sum({**live, **finished_pairs}.values())
-                progress(Progress(done, len(todo), pairs, pairs_total or None))
+                progress(Progress(done, readable, pairs, pairs_total or None))
 
         report()
         ac = as_completed(list(futures), loop=client.loop, raise_errors=False)
@@ -318,7 +345,10 @@ def _compute(
                 if kind == "chunk":
                     if fut.status == "finished":
                         meta = fut.result()
-                        result.chunks_reused += bool(meta.get("reused"))
+                        if meta.get("reused"):
+                            result.chunks_reused += 1
+                            result.pairs_reused += meta.get("pairs", 0)
+                            reused.add(job.video)
                         result.chunks_run += not (meta.get("reused") or meta.get("done"))
                         finished_pairs[(job.video, meta["k"])] = meta.get("pairs", 0)
                     continue
@@ -332,10 +362,14 @@ def _compute(
                     )
                 fut.release()
             report()
-    except BaseException:
+        result.resumed = [j.video for j in todo if j.video in reused]
+    except BaseException as exc:
         # Ctrl-C (or an error here): stop what is still queued or running, so no video
         # is finished behind the user's back; finished chunks stay for the next run.
-        client.cancel(list(futures), force=True)
+        if isinstance(exc, KeyboardInterrupt):
+            _silence_shutdown(client, cluster is not None)
+        with contextlib.suppress(Exception):
+            client.cancel(list(futures), force=True)
         raise
     finally:
         try:
@@ -343,15 +377,145 @@ def _compute(
         except Exception:
             pass
         if own_client:
-            client.close()
+            with contextlib.suppress(Exception):
+                client.close()
         if cluster is not None:
-            cluster.close()
+            with contextlib.suppress(Exception):
+                cluster.close()
+
+
+def _silence_shutdown(client: Any, local: bool) -> None:
+    """After Ctrl-C: the cluster's shutdown logs (tasks cancelled, workers closed,
+    comms broken) say nothing the user can act on; only the CLI's one line should show.
+
+    Silences distributed's loggers here and, for the local cluster (whose worker
+    processes share this terminal), the workers' stderr.
+    """
+    for name in ("distributed", "tornado", "asyncio", "bokeh"):
+        lg = logging.getLogger(name)
+        lg.setLevel(logging.CRITICAL + 1)
+        for h in lg.handlers:
+            h.setLevel(logging.CRITICAL + 1)
+    if local:
+        with contextlib.suppress(BaseException):
+            client.run(_mute_stderr, wait=True, on_error="ignore")
+
+
+def _mute_stderr() -> None:
+    """On a worker: send its stderr (file descriptor 2) to /dev/null."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 2)
+    os.close(devnull)
 
 
 def _fail(out: Path, job: Job, message: str) -> dict[str, Any]:
-    """Record a video that failed before (or outside) its tasks could write it."""
+    """Record a video that failed before (or outside) its tasks could write it.
+
+    A video another run (or a twin of its task) finished ok with the same options
+    keeps that result: an error seen here does not replace it.
+    """
+    done = _done(out, job)
+    if done is not None:
+        return done
     s = _summarize(job, [], [])
     s.update(status="error", error=message, chunks=0, seconds=0.0)
     _remove(out, job.video)
-    _write(out, "summary", job.video, [s], SUMMARY_COLUMNS)
+    _write(out, "summary", job.video, [s], SUMMARY_COLUMNS, _metadata(job))
     return {"video": job.video, **s}
+
+
+# --- the output folder's lock ------------------------------------------------------------
+
+LOCK_NAME = ".flowdir-batch.lock"
+
+
+class OutputBusy(FlowdirError):
+    """``out`` is in use by another run (its lock file names it)."""
+
+
+def _holder(text: str) -> dict[str, Any]:
+    try:
+        h = json.loads(text)
+    except ValueError:
+        return {}
+    return h if isinstance(h, dict) else {}
+
+
+def _describe(h: dict[str, Any]) -> str:
+    bits = []
+    if h.get("pid"):
+        bits.append(f"pid {h['pid']}")
+    if h.get("host"):
+        bits.append(f"on {h['host']}")
+    if h.get("started"):
+        bits.append(f"since {h['started']}")
+    return " ".join(bits)
+
+
+def _alive(pid: Any) -> bool:
+    try:
+        os.kill(int(pid), 0)
+    except (OSError, ValueError, TypeError) as exc:
+        return isinstance(exc, PermissionError)
+    return True
+
+
+@contextlib.contextmanager
+def _locked(out: Path, notice: Callable[[str], None]):
+    """Hold ``out/.flowdir-batch.lock`` (``fcntl.flock``) for the run.
+
+    A second run on the same folder raises :class:`OutputBusy` naming the holder
+    (pid, host, start time, from the file). A record left by a run that died on this
+    host is taken over, with a ``notice``. The record also guards where flock is not
+    honoured (some network file systems): one naming another host is refused too.
+    """
+    import fcntl
+
+    path = out / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise FlowdirError(f"{out}: cannot create the lock file ({exc.strerror})") from None
+    f = os.fdopen(fd, "r+", encoding="utf-8")
+    try:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise FlowdirError(f"{path}: cannot lock ({exc.strerror})") from None
+            who = _describe(_holder(f.read()))
+            raise OutputBusy(
+                f"{out}: in use by another flowdir batch run"
+                + (f" ({who})" if who else "")
+                + "; wait for it or give another --out"
+            ) from None
+        host = socket.gethostname()
+        old = _holder(f.read())
+        if old.get("pid"):
+            if old.get("host") not in (None, host):
+                raise OutputBusy(
+                    f"{out}: the lock file names a run on another host ({_describe(old)}); "
+                    f"if that run is over, delete {path}"
+                )
+            # flock succeeded, so on this host that run no longer holds it (a live pid
+            # is a recycled one, or a process that closed the file)
+            state = "not holding it" if _alive(old["pid"]) else "no longer running"
+            notice(f"flowdir: took over the stale lock of {out} (run {_describe(old)}, {state})")
+        me = {
+            "pid": os.getpid(),
+            "host": host,
+            "started": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        }
+        f.seek(0)
+        f.truncate()
+        f.write(json.dumps(me) + "\n")
+        f.flush()
+        try:
+            yield me
+        finally:
+            with contextlib.suppress(OSError):
+                f.seek(0)
+                f.truncate()  # a clean end leaves no record: the next run takes it quietly
+                f.flush()
+    finally:
+        f.close()  # releases the flock

@@ -3,7 +3,9 @@ progress, the summaries (each video's completion marker) and :func:`read`."""
 
 from __future__ import annotations
 
+import os
 import shutil
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -53,12 +55,45 @@ def _workdir(out: Path, job: Job, plan: list[tuple[float | None, float | None]])
     return out / "_work" / job.video / _hash(job.fingerprint, plan)[:12]
 
 
-def _write(out: Path, table: str, vid: str, rows: list[dict[str, Any]], columns: Sequence[str]):
+#: A temporary file older than this is left over from a writer that was killed (a live
+#: writer renames its file within seconds); younger ones may belong to another process.
+_STALE_TMP_S = 3600.0
+
+
+def _write(
+    out: Path,
+    table: str,
+    vid: str,
+    rows: list[dict[str, Any]],
+    columns: Sequence[str],
+    metadata: dict[str, str] | None = None,
+):
+    """Write one table's part for ``vid`` atomically (temporary name, then rename)."""
     part = _part(out, table, vid)
     part.parent.mkdir(parents=True, exist_ok=True)
+    now = time.time()
     for stale in part.parent.glob(".*.tmp"):  # left by a writer that was killed
-        stale.unlink(missing_ok=True)
-    write_rows(part, rows, columns=columns, metadata={"flowdir.video": vid})
+        try:  # never another live writer's file: only ours or old ones
+            mine = stale.name.endswith(f".{os.getpid()}.tmp")
+            if mine or now - stale.stat().st_mtime > _STALE_TMP_S:
+                stale.unlink(missing_ok=True)
+        except OSError:
+            pass
+    write_rows(part, rows, columns=columns, metadata={**(metadata or {}), "flowdir.video": vid})
+
+
+def _metadata(job: Job, speed_unit: str = "px/s") -> dict[str, str]:
+    """The Parquet metadata of ``flowdir video`` (reference, source, method) and the units."""
+    o = job.options
+    meta = {
+        "flowdir.reference": str(o.get("reference", "right-ccw")),
+        "flowdir.source": job.path,
+        "flowdir.method": str(o.get("method", "fast")),
+        "flowdir.speed_unit": speed_unit,
+    }
+    if o.get("m_per_px") is not None:
+        meta["flowdir.m_per_px"] = repr(float(o["m_per_px"]))
+    return meta
 
 
 def _remove(out: Path, vid: str, tables: Sequence[str] = ("rows", "events", "summary")) -> None:

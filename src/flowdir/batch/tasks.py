@@ -14,11 +14,25 @@ from .._results import write_rows
 from ..motion import FlowdirError
 from ..video import EVENT_COLUMNS, ROW_COLUMNS
 from .plan import Job
-from .store import ROW_FILE_COLUMNS, SUMMARY_COLUMNS, _done, _remove, _write
+from .store import ROW_FILE_COLUMNS, SUMMARY_COLUMNS, _done, _metadata, _remove, _write
 
 #: Dask event topic: chunk tasks log ``{"video", "chunk", "pairs"}`` as they go and
 #: ``{"start": True, "pid"}`` when they begin computing (``client.get_events(TOPIC)``).
 TOPIC = "flowdir-batch"
+
+
+def dask_setup(worker: Any) -> None:
+    """Worker preload of the local cluster (``preload=["flowdir.batch.tasks"]``).
+
+    Ctrl-C in a terminal reaches every process of its group, the worker processes
+    too: each would print a KeyboardInterrupt traceback while the command shuts the
+    cluster down anyway. They ignore SIGINT; the command stops them.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _report(msg: dict[str, Any]) -> None:
@@ -122,7 +136,7 @@ def _finish_task(job: Job, workdir: str, out: str, *chunks: dict[str, Any]) -> d
 
     out_ = Path(out)
     done = _done(out_, job)
-    if done is not None:
+    if done is not None:  # another run (or a first run of this task) finished it
         return done
     rows: list[dict[str, Any]] = []
     errors = []
@@ -131,9 +145,22 @@ def _finish_task(job: Job, workdir: str, out: str, *chunks: dict[str, Any]) -> d
         if c.get("error"):
             errors.append(c["error"])
             continue
+        if c.get("done"):  # the chunk task found the video finished by another run
+            done = _done(out_, job)
+            if done is not None:
+                return done
+            raise FlowdirError(f"{job.path}: chunk {c['k']} was skipped but the video is not done")
         if c.get("problem"):
             errors.append(c["problem"])
-        part = pq.read_table(Path(workdir) / f"chunk-{c['k']:05d}.parquet").to_pylist()
+        try:
+            part = pq.read_table(Path(workdir) / f"chunk-{c['k']:05d}.parquet").to_pylist()
+        except FileNotFoundError:
+            # a twin of this task (Dask ran it twice, or another run on the same OUT)
+            # finished the video and removed the chunks: its result stands
+            done = _done(out_, job)
+            if done is not None:
+                return done
+            raise
         rows += [{**r, "pair": r["pair"] + offset, "path": job.path} for r in part]
         offset += len({r["pair"] for r in part})
     o = job.options
@@ -153,14 +180,26 @@ def _finish_task(job: Job, workdir: str, out: str, *chunks: dict[str, Any]) -> d
         chunks=len(chunks),
         seconds=sum(c.get("seconds", 0.0) for c in chunks),
     )
-    _remove(out_, job.video, ("summary",))  # no longer complete while its files change
+    done = _done(out_, job)
+    if done is not None:  # finished by a twin while this one stitched: keep that
+        return done
+    meta = _metadata(job, summary["speed_unit"])
+    # Every file is replaced by rename, never appended, so a twin writing the same
+    # video at the same time leaves whole files; the summary (the completion
+    # marker) goes first while its files change, and is written last.
+    _remove(out_, job.video, ("summary",))
     if rows:
-        _write(out_, "rows", job.video, rows, ROW_FILE_COLUMNS)
+        _write(out_, "rows", job.video, rows, ROW_FILE_COLUMNS, meta)
     else:
         _remove(out_, job.video, ("rows",))
-    _write(out_, "events", job.video, events, EVENT_COLUMNS)
-    _write(out_, "summary", job.video, [summary], SUMMARY_COLUMNS)
-    shutil.rmtree(out_ / "_work" / job.video, ignore_errors=True)
+    _write(out_, "events", job.video, events, EVENT_COLUMNS, meta)
+    _write(out_, "summary", job.video, [summary], SUMMARY_COLUMNS, meta)
+    # only this plan's chunks: another run's (another chunk plan) are its own
+    shutil.rmtree(workdir, ignore_errors=True)
+    try:
+        Path(workdir).parent.rmdir()  # the video's work folder, once empty
+    except OSError:
+        pass
     return {"video": job.video, **summary}
 
 
@@ -192,4 +231,22 @@ def _summarize(job: Job, rows: list[dict[str, Any]], events: list[dict[str, Any]
         speed_km_h=None if m is None else s["speed"] * m * 3.6,
         fingerprint=job.fingerprint,
     )
+    if not frame:  # nothing analysed: no statistics (null, not 0, so averages stay right)
+        s.update({k: None for k in _NO_STATS})
     return s
+
+
+#: The summary's statistics, null for a video of which no pair was analysed.
+_NO_STATS = (
+    "duration_s",
+    "dominant_direction_deg",
+    "compass",
+    "coherence",
+    "speed",
+    "speed_p90",
+    "moving_share",
+    "alerts",
+    "speed_m_s",
+    "speed_km_h",
+    *(f"sector_{k}" for k in ("N", "NE", "E", "SE", "S", "SW", "W", "NW")),
+)
