@@ -114,6 +114,7 @@ def batch(
             m_per_px=_parse_m_per_px(m_per_px, calibrate),
             progress=progress,
             on_dashboard=dashboard,
+            on_notice=lambda msg: click.echo(msg, err=True),
         )
     except KeyboardInterrupt:
         click.echo(
@@ -178,16 +179,20 @@ def _print_batch(result: Any) -> None:
                 if d is None
                 else f"{d:.1f}° {s['compass']}, {_fmt(s['speed'], 4)} {s['speed_unit']}"
             )
-            what += f", {s['alerts']} alert{'s' * (s['alerts'] != 1)}"
+            if s["alerts"] is not None:
+                what += f", {s['alerts']} alert{'s' * (s['alerts'] != 1)}"
         else:
             what = s["error"] or ""
-        rows.append((s["video"], s["status"], str(s["pairs"]), what))
+        rows.append((s["video"], s["status"], str(s["pairs"] or 0), what))
     width = max(len(r[0]) for r in rows)
     for vid, status, pairs, what in rows:
         click.echo(f"{vid:<{width}}  {status:<5}  {pairs:>6} pairs  {what}")
     n = len(result.summaries)
+    resumed = len(getattr(result, "resumed", ()))
+    reused = getattr(result, "chunks_reused", 0)
+    more = f", {resumed} resumed ({reused} chunk{'s' * (reused != 1)} reused)" if resumed else ""
     click.echo(
-        f"{n} video{'s' * (n != 1)}: {len(result.computed)} analysed now, "
+        f"{n} video{'s' * (n != 1)}: {len(result.computed) - resumed} analysed now{more}, "
         f"{len(result.skipped)} already done, {len(result.failed)} failed; "
         f"{result.pairs} pairs in {result.seconds:.1f} s → {result.out} (rows/, events/, summary/)"
     )
