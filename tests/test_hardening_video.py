@@ -275,3 +275,22 @@ def test_timeline_axis_labels_one_turn(direction):
         if "(=" in x:
             v, w = float(x.split()[0]), float(x.split("(=")[1].rstrip(")"))
             assert (v - w) % 360 == 0 and -180 < w <= 180
+
+
+def test_pair_says_camera_still_or_the_scene_moves(tmp_path, capsys):
+    import cv2
+
+    from flowdir import evaluate
+
+    a = evaluate.texture((96, 128), seed=3)
+    for name, img in (("a.png", a), ("b.png", evaluate.fourier_shift(a, 2.0, -1.0))):
+        cv2.imwrite(str(tmp_path / name), np.clip(np.round(img), 0, 255).astype(np.uint8))
+
+    def camera_line(second):
+        assert main(["pair", str(tmp_path / "a.png"), str(tmp_path / second)]) == 0
+        out = capsys.readouterr().out
+        return next(x for x in out.splitlines() if x.startswith("camera"))
+
+    still, moving = camera_line("a.png"), camera_line("b.png")
+    assert "moves still" not in still and still.split()[1] == "still,", still
+    assert "the scene moves" in moving and "°" in moving, moving

@@ -192,11 +192,15 @@ def _print_pair(r: dict[str, Any]) -> None:
     ]
     cam = r.get("camera")
     if cam:
-        cd = "still" if cam["direction"] is None else f"{cam['direction']:.1f}°"
+        cd = (
+            "still"
+            if cam["direction"] is None
+            else f"the scene moves {cam['direction']:.1f}°"
+        )
         rows.append(
             (
                 "camera",
-                f"scene moves {cd}, {_fmt(cam['speed'], 3)} {su} at the centre; "
+                f"{cd}, {_fmt(cam['speed'], 3)} {su} at the centre; "
                 f"rotation {cam['rotation']:.2f}°, scale {cam['scale']:.4f}",
             )
         )
