@@ -4,6 +4,7 @@ small wording (-0.00°, the timeline's direction axis)."""
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from pathlib import Path
@@ -18,7 +19,7 @@ from flowdir.cli import main
 from flowdir.field import Region
 from flowdir.video import AnalysisOptions, analyze_video, track
 from flowdir.video.options import OptionError
-from flowdir.video.sources import Frame, SourceInfo, _Options, _Source
+from flowdir.video.sources import SourceInfo, _Options, _Source
 
 N, FPS = 30, 25
 
@@ -80,7 +81,7 @@ def test_decode_order_pts_are_put_in_order(bclip, tmp_path):
     # B-frames muxed with their dts as pts: the decoder's pictures carry scrambled times
     bad = _remux(bclip, tmp_path / "dts.mp4", lambda p, v: p.dts)
     pts = _decoded_pts(bad)
-    assert any(b < a for a, b in zip(pts, pts[1:])), "the clip should be out of order"
+    assert any(b < a for a, b in itertools.pairwise(pts)), "the clip should be out of order"
     res = analyze_video(bad, method="fast", workers=1)
     _assert_in_order(res, len(pts) - 1)
     assert res.summary["frames_retimed"] > 0

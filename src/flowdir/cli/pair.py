@@ -192,11 +192,7 @@ def _print_pair(r: dict[str, Any]) -> None:
     ]
     cam = r.get("camera")
     if cam:
-        cd = (
-            "still"
-            if cam["direction"] is None
-            else f"the scene moves {cam['direction']:.1f}°"
-        )
+        cd = "still" if cam["direction"] is None else f"the scene moves {cam['direction']:.1f}°"
         rows.append(
             (
                 "camera",

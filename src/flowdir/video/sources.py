@@ -17,8 +17,8 @@ Sources yield :class:`Frame` objects in order, each with the time it was shown:
 range options (``start``/``end`` in seconds, ``step`` in frames, ``scale``,
 ``max_frames``). A source's ``skipped`` counts the frames the pipeline dropped
 (``repeated_timestamp``: no time after the frame before; ``out_of_order``: a
-time before it, beyond what the window sorts). ``_Prefetch`` runs a source in a thread a few frames ahead, so
-decoding goes on beside the flow.
+time before it, beyond what the window sorts). ``_Prefetch`` runs a source in a
+thread a few frames ahead, so decoding goes on beside the flow.
 """
 
 from __future__ import annotations
