@@ -295,3 +295,17 @@ def test_pair_says_camera_still_or_the_scene_moves(tmp_path, capsys):
     still, moving = camera_line("a.png"), camera_line("b.png")
     assert "moves still" not in still and still.split()[1] == "still,", still
     assert "the scene moves" in moving and "°" in moving, moving
+
+
+@pytest.mark.parametrize("kw", [{"start": 0.17}, {"start": 0.2, "end": 0.33}, {"end": 0.4}])
+def test_the_expected_pair_count_of_an_image_sequence(tmp_path, kw):
+    import cv2
+
+    for k, img in enumerate(moving_texture((48, 64), [(k, 0) for k in range(12)])):
+        cv2.imwrite(str(tmp_path / f"f{k}.png"), np.clip(img, 0, 255).astype(np.uint8))
+    totals = []
+    res = analyze_video(
+        tmp_path, method="fast", workers=1, keep_rows=False, fps=25,
+        progress=lambda done, total: totals.append(total), **kw,
+    )  # fmt: skip
+    assert set(totals) == {res.summary["pairs"]}, (kw, totals, res.summary["pairs"])

@@ -277,15 +277,15 @@ def track(
 def _expected_pairs(src: _Source) -> int | None:
     """The pairs a source will give with its start, end, step and max_frames (None: unknown)."""
     info, o = src.info, src.opts
-    kept = None  # frames kept; a frame's index from its time, with a quarter frame of
-    # slack (a short clip's average rate is a little off: 20 frames at 25 fps read 25.2)
-    if info.frames is not None and (info.fps or (o.start is None and o.end is None)):
-        first = math.ceil(o.start * info.fps - 0.25) if o.start and info.fps else 0
+    rate = src.index_rate or info.fps
+    kept = None  # frames kept
+    if info.frames is not None and (rate or (o.start is None and o.end is None)):
+        first = math.ceil(o.start * rate - 1e-6) if o.start and rate else 0
         left = info.frames - first
         kept = (left - 1) // o.step + 1 if left > 0 else 0
-        if o.end is not None and info.fps:
+        if o.end is not None and rate:
             # kept frames before `end`, and the one at or after it that closes the last pair
-            before = max(0, math.ceil((math.ceil(o.end * info.fps - 0.25) - first) / o.step))
+            before = max(0, math.ceil((math.ceil(o.end * rate - 1e-6) - first) / o.step))
             kept = min(kept, before + 1)
     if o.max_frames is not None:
         kept = o.max_frames if kept is None else min(kept, o.max_frames)

@@ -128,6 +128,8 @@ class _Source:
     opts: _Options
     #: frames whose timestamps came out of order and were put in order
     retimed: int = 0
+    #: frames per second to find a frame's index from its time (None: ``info.fps``)
+    index_rate: float | None = None
 
     @property
     def skipped(self) -> dict[str, int]:
@@ -188,6 +190,11 @@ class VideoFileSource(_Source):
                     else (c.duration / 1e6 if c.duration else None)
                 )
                 rate = float(s.average_rate) if s.average_rate else None
+                # a short clip's average rate counts its last frame's duration (20
+                # frames at 25 fps read 25.2); the stream's own rate, where it agrees
+                guess = float(s.guessed_rate) if s.guessed_rate else None
+                if rate and guess and abs(guess - rate) <= 0.05 * rate:
+                    self.index_rate = guess
                 w, h = opts.size(s.codec_context.width, s.codec_context.height)
                 self.info = SourceInfo(str(self.path), "file", w, h, rate, dur, s.frames or None)
         except av.error.FFmpegError as exc:
