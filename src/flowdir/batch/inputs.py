@@ -5,16 +5,14 @@ from __future__ import annotations
 import csv
 import glob as globlib
 import hashlib
-import math
 import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..field import Region
 from ..motion import FlowdirError
-from ..video import IMAGE_EXTENSIONS, parse_expect
+from ..video import IMAGE_EXTENSIONS, AnalysisOptions, OptionError, parse_expect
 
 #: Files a folder or glob contributes as videos (an explicitly named file may have any name).
 VIDEO_EXTENSIONS = (
@@ -170,24 +168,16 @@ def find_inputs(
     return [(path, opts) for path, opts in out.items()]
 
 
-def _number(cell: str, name: str, where: str) -> float:
-    try:
-        v = float(cell)
-    except ValueError:
-        raise FlowdirError(f"{where}: column {name}: {cell!r} is not a number") from None
-    if not math.isfinite(v):
-        raise FlowdirError(f"{where}: column {name}: {cell!r} is not a finite number")
-    return v
-
-
 def read_manifest(
     path: str | Path, *, alert_after: float = 0.5, hysteresis: float = 5.0
 ) -> list[tuple[str, dict[str, Any]]]:
     """``(path, options)`` per row of a manifest CSV (columns: :data:`MANIFEST_COLUMNS`).
 
-    Options use :func:`flowdir.video.analyze_video`'s names (``fps``, ``start``,
-    ``end``, ``regions``, ``expect``, ``m_per_px``); ``expect`` cells get
-    ``alert_after`` (s) and ``hysteresis`` (°).
+    Each row's cells are read by :meth:`AnalysisOptions.parse` (a bad cell is an
+    error naming the file, line and column); ``options`` are the given cells as
+    :func:`flowdir.video.analyze_video`'s names (``fps``, ``start``, ``end``,
+    ``regions``, ``expect``, ``m_per_px``); ``expect`` cells get ``alert_after`` (s)
+    and ``hysteresis`` (°).
     """
     base = Path(path).resolve().parent
     try:
@@ -212,37 +202,52 @@ def read_manifest(
         for row in reader:
             where = f"{path}:{reader.line_num}"
             cells = {k: (v or "").strip() for k, v in row.items() if k is not None}
-            if not cells.get("path"):
+            p = cells.pop("path", "")
+            if not p:
                 raise FlowdirError(f"{where}: the path is empty")
-            p = cells["path"]
             p = p if os.path.isabs(p) else str(base / p)
-            opts: dict[str, Any] = {}
-            for name in ("fps", "start", "end", "m_per_px"):
-                if cells.get(name):
-                    opts[name] = _number(cells[name], name, where)
-            if cells.get("roi"):
-                try:
-                    opts["regions"] = _regions(cells["roi"].split("|"))
-                except FlowdirError as exc:
-                    raise FlowdirError(f"{where}: {exc}") from None
-            if cells.get("expect"):
-                try:
-                    opts["expect"] = parse_expect(
-                        [t.strip() for t in cells["expect"].split("|")],
-                        min_duration=alert_after,
-                        hysteresis=hysteresis,
-                    )
-                except FlowdirError as exc:
-                    raise FlowdirError(f"{where}: {exc}") from None
+            cells = {k: v for k, v in cells.items() if v}
+            for name in ("roi", "expect"):
+                if name in cells:
+                    cells[name] = [t.strip() for t in cells[name].split("|")]
+            opts = _row_options(where, cells, alert_after, hysteresis)
             if (os.path.isdir(p) or _is_glob(p)) and "fps" not in opts:
                 raise FlowdirError(f"{where}: {p} is an image sequence; give its fps")
             rows.append((p, opts))
     return rows
 
 
-def _regions(texts: Sequence[str]) -> tuple[Region, ...]:
-    out = []
-    for i, text in enumerate(texts):
-        reg = Region.parse(text)
-        out.append(reg if reg.name else Region(f"roi{i + 1}", reg.rect, reg.polygon))
-    return tuple(out)
+def _row_options(
+    where: str, cells: dict[str, Any], alert_after: float, hysteresis: float
+) -> dict[str, Any]:
+    """A row's cells read by :meth:`AnalysisOptions.parse`, as analyze_video's names.
+
+    ``expect`` may name the command line's regions: without a ``roi`` cell, its
+    scopes are checked with the command line's options (by :meth:`Job.make`).
+    """
+    timing = {"alert_after": alert_after, "hysteresis": hysteresis}
+    row = dict(cells)
+    scoped = "roi" not in row and any(":" in t for t in row.get("expect", ()))
+    texts = row.pop("expect") if scoped else None
+    try:
+        o = AnalysisOptions.parse({**row, **timing})
+        opts = {k: getattr(o, k) for k in row if k != "roi"}
+        if "roi" in row:
+            opts["regions"] = o.regions
+        if scoped:
+            opts["expect"] = parse_expect(texts, min_duration=alert_after, hysteresis=hysteresis)
+    except OptionError as exc:
+        raise FlowdirError(_cell_error(where, exc, cells)) from None
+    except FlowdirError as exc:  # parse_expect's
+        raise FlowdirError(_cell_error(where, OptionError("expect", str(exc)), cells)) from None
+    return opts
+
+
+def _cell_error(where: str, exc: OptionError, cells: dict[str, Any]) -> str:
+    """``exc`` at ``where`` (file:line), naming the column when a cell is at fault."""
+    msg, name = str(exc), exc.field.split(".")[0]
+    if name not in cells:
+        return f"{where}: {msg}"
+    if msg.startswith(name):
+        return f"{where}: column {name}{msg[len(name) :]}"
+    return f"{where}: {msg} (column {name})"

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from ..video.options import resolve
 from .inputs import _hash, video_id
 
 
@@ -13,8 +14,9 @@ from .inputs import _hash, video_id
 class Job:
     """One video to analyse: its id, path and :func:`analyze_video` options.
 
-    ``fingerprint`` hashes the id and the options: results made with other
-    options are redone, not reused.
+    ``fingerprint`` hashes the id and the options (their
+    :meth:`AnalysisOptions.to_dict`): results made with other options are redone,
+    not reused.
     """
 
     video: str
@@ -24,8 +26,11 @@ class Job:
 
     @classmethod
     def make(cls, path: str, options: dict[str, Any]) -> Job:
+        """The job of ``path`` with :func:`analyze_video`'s keyword ``options`` (option
+        fields and the method's parameters), checked as :class:`AnalysisOptions`."""
         vid = video_id(path)
-        return cls(vid, path, dict(options), _hash(vid, sorted(options.items()))[:16])
+        checked = resolve(None, options)
+        return cls(vid, path, dict(options), _hash(vid, checked.to_dict())[:16])
 
 
 def _plan(
