@@ -8,15 +8,13 @@ from typing import Any
 
 import click
 
-from .common import (
-    _analysis_options,
-    _fmt,
-    _parse_expect,
-    _parse_grid,
-    _parse_m_per_px,
-    _parse_rois,
-    cli,
-)
+from .common import _analysis_options, _fmt, _video_options, cli
+
+#: The fields of the AnalysisOptions that batch.run takes as keywords.
+_RUN_OPTIONS = (
+    "method", "reference", "regions", "grid", "expect", "alert_after", "hysteresis", "camera",
+    "compensate", "smooth", "step", "scale", "fps", "m_per_px",
+)  # fmt: skip
 
 
 @cli.command()
@@ -76,6 +74,7 @@ def batch(
     """
     from .. import batch as batch_mod
 
+    options = _video_options(click.get_current_context().params)
     bar = None
     show = not quiet and sys.stderr.isatty()
 
@@ -98,20 +97,7 @@ def batch(
             scheduler=scheduler,
             workers=workers,
             chunk_seconds=chunk_seconds,
-            method=method,
-            reference=reference,
-            regions=_parse_rois(rois),
-            grid=_parse_grid(grid),
-            expect=_parse_expect(expects, alert_after, hysteresis),
-            alert_after=alert_after,
-            hysteresis=hysteresis,
-            camera=None if camera == "none" else camera,
-            compensate=compensate,
-            smooth=smooth,
-            step=step,
-            scale=resize,
-            fps=fps,
-            m_per_px=_parse_m_per_px(m_per_px, calibrate),
+            **{k: getattr(options, k) for k in _RUN_OPTIONS},
             progress=progress,
             on_dashboard=dashboard,
             on_notice=lambda msg: click.echo(msg, err=True),

@@ -1,6 +1,6 @@
 """What the ``flowdir`` commands share: the click group, option types and option sets, number
-formatting, the parsers of the options ``video`` and ``batch`` share, and ``main`` (error
-handling and exit codes).
+formatting, the options ``video`` and ``batch`` share (read into one ``AnalysisOptions``),
+and ``main`` (error handling and exit codes).
 
 Each command lives in its own module of this package and registers itself on ``cli``.
 """
@@ -8,6 +8,7 @@ Each command lives in its own module of this package and registers itself on ``c
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import click
@@ -126,45 +127,40 @@ def _analysis_options(f: Any) -> Any:
     return f
 
 
-# --- parsers of the options video and batch share --------------------------------------
+# --- the options video and batch share, as one AnalysisOptions -----------------------
 
 
-def _parse_m_per_px(m_per_px: float | None, calibrate: str | None) -> float | None:
-    if m_per_px is not None and calibrate:
-        raise FlowdirError("give --m-per-px or --calibrate, not both")
-    if calibrate:
-        try:
-            x1, y1, x2, y2, metres = (float(v) for v in calibrate.split(","))
-        except ValueError:
-            raise FlowdirError(f"--calibrate {calibrate!r}: expected x1,y1,x2,y2,METRES") from None
-        m_per_px = motion.metres_per_pixel((x1, y1), (x2, y2), metres)
-    return m_per_px
+#: The click parameters of ``video`` and ``batch`` that are analysis options.
+_OPTION_PARAMS = (
+    "method", "fps", "start", "end", "max_frames", "step", "reference", "grid", "alert_after",
+    "hysteresis", "camera", "compensate", "smooth", "m_per_px", "calibrate",
+)  # fmt: skip
 
 
-def _parse_grid(grid: str | None) -> tuple[int, int] | None:
-    if not grid:
-        return None
+def _video_options(params: dict[str, Any]) -> Any:
+    """The :class:`~flowdir.video.AnalysisOptions` of a command's click ``params``
+    (:func:`_analysis_options`, ``--method``, ``--fps`` …); a bad option is a
+    :class:`FlowdirError` naming its flag (``--roi``, ``--alert-after``)."""
+    from ..video.options import AnalysisOptions, OptionError
+
+    values = {k: params[k] for k in _OPTION_PARAMS if k in params}
+    values.update(
+        roi=list(params["rois"]), expect=list(params["expects"]) or None, scale=params["resize"]
+    )
     try:
-        r, c = (int(v) for v in grid.lower().split("x"))
-    except ValueError:
-        raise FlowdirError(f"--grid {grid!r}: expected ROWSxCOLS, e.g. 2x3") from None
-    return r, c
+        return AnalysisOptions.parse(values)
+    except OptionError as exc:
+        raise FlowdirError(_flag_message(exc.field, str(exc))) from None
 
 
-def _parse_rois(rois: tuple[str, ...]) -> list[Any]:
-    from ..field import Region
-
-    regions = []
-    for i, text in enumerate(rois):
-        reg = Region.parse(text)
-        regions.append(reg if reg.name else Region(f"roi{i + 1}", reg.rect, reg.polygon))
-    return regions
-
-
-def _parse_expect(texts: tuple[str, ...], after: float, hysteresis: float) -> Any:
-    from ..video import parse_expect
-
-    return parse_expect(texts, min_duration=after, hysteresis=hysteresis)
+def _flag_message(field: str, message: str) -> str:
+    """``message`` with option names as flags: ``alert_after`` → ``--alert-after``."""
+    top = field.split(".")[0]
+    names = {top, "m_per_px", "alert_after", "max_frames"} | ({"start"} if top == "end" else set())
+    pattern = r"(?<![\w.-])(" + "|".join(map(re.escape, sorted(names))) + r")\b"
+    text = re.sub(pattern, lambda m: "--" + m.group(1).replace("_", "-"), message)
+    flag = "--" + top.replace("_", "-")
+    return text if flag in text else f"{flag}: {text}"
 
 
 # --- entry point -------------------------------------------------------------------

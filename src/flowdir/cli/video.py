@@ -8,15 +8,7 @@ from typing import Any
 
 import click
 
-from .common import (
-    _analysis_options,
-    _fmt,
-    _parse_expect,
-    _parse_grid,
-    _parse_m_per_px,
-    _parse_rois,
-    cli,
-)
+from .common import _analysis_options, _fmt, _video_options, cli
 
 
 @cli.command()
@@ -70,34 +62,18 @@ def video(
     from ..video import analyze_video, keep_freed_memory
 
     keep_freed_memory()
-    m_per_px = _parse_m_per_px(m_per_px, calibrate)
-    grid_rc = _parse_grid(grid)
-    regions = _parse_rois(rois)
+    options = _video_options(click.get_current_context().params)
     progress, bar = _progress(quiet)
     try:
         result = analyze_video(
             source,
+            options,
             out=out,
             events=events,
             annotate=annotate,
             plot=plot,
-            m_per_px=m_per_px,
             keep_rows=False,
             progress=progress,
-            method=method,
-            reference=reference,
-            regions=regions,
-            grid=grid_rc,
-            expect=_parse_expect(expects, alert_after, hysteresis),
-            camera=None if camera == "none" else camera,
-            compensate=compensate,
-            smooth=smooth,
-            fps=fps,
-            start=start,
-            end=end,
-            step=step,
-            scale=resize,
-            max_frames=max_frames,
         )
     finally:
         if bar is not None:
