@@ -557,6 +557,12 @@ def _parse_rois(roi: Any) -> tuple[Region, ...]:
             reg = Region.parse(text)
         except FlowdirError as exc:
             raise OptionError("roi", str(exc)) from None
+        except OverflowError:  # a rectangle's inf or 1e400, which cannot be rounded
+            reg = None
+        if reg is None or not all(
+            math.isfinite(v) for v in reg.rect or [v for p in reg.polygon or () for v in p]
+        ):
+            raise OptionError("roi", f"roi {text!r}: the coordinates must be finite numbers")
         out.append(reg if reg.name else Region(f"roi{i + 1}", reg.rect, reg.polygon))
     return tuple(out)
 
