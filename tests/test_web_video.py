@@ -305,3 +305,21 @@ def test_restart_after_a_crash_with_real_jobs(tmp_path, clip):
         assert {p.name for p in store.files.iterdir()} >= {finished, waiting}
     finally:
         store.close()
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ('{"end": 1e309}', "options.end"),
+        ('{"start": Infinity}', "options.start"),
+        ('{"alert_after": NaN}', "options.alert_after"),
+        ('{"m_per_px": -Infinity}', "options.m_per_px"),
+        ('{"roi": "0,0,1e400,8"}', "options.roi"),
+        ('{"roi": ["0,0 inf,0 5,5"]}', "options.roi"),
+        ('{"expect": {"frame": "1e400±30"}}', "options.expect"),
+    ],
+)
+def test_non_finite_options_are_refused_before_a_job_exists(client, text, field):
+    r = client.post("/api/v1/jobs", data={"upload": "sample", "options": text})
+    assert r.status_code == 422 and r.json()["field"] == field, r.text
+    assert client.get("/api/v1/jobs").json()["jobs"] == []

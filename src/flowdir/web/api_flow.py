@@ -20,10 +20,11 @@ from fastapi import APIRouter, File, Form, Request, UploadFile
 from fastapi.responses import JSONResponse
 
 from .. import motion
+from ..field import Region
 from ..motion import FlowdirError
+from ..video.options import AnalysisOptions, OptionError
 from ..viz import pair_pictures
 from .errors import ApiError
-from .options import OptionError, check_method, parse_expect, parse_regions
 from .pairs import analyse_pair, data_url
 
 __all__ = ["MAX_PIXELS", "router"]
@@ -114,11 +115,14 @@ async def post_flow(
     pictures: Annotated[bool, Form(description="Add the pictures as PNG data URLs.")] = False,
 ) -> JSONResponse:
     try:
-        check_method(method)
-        regions = parse_regions(roi or None, name=False)
-        expectation = parse_expect(expect or None)
+        checked = AnalysisOptions.parse({"method": method, "roi": roi, "expect": expect})
     except OptionError as exc:
         raise ApiError(422, str(exc), exc.field) from None
+    expectation = checked.expect
+    if isinstance(expectation, dict):
+        raise ApiError(422, f"expect: one direction, like 90±30; got {expect!r}", "expect")
+    named = "=" in (roi or "")  # an unnamed region stays unnamed: the answer's roi is as given
+    regions = [r if named else Region(None, r.rect, r.polygon) for r in checked.regions]
     if dt is not None and fps is not None:
         raise ApiError(422, "give dt or fps, not both", "fps")
     limiter: anyio.CapacityLimiter = request.app.state.flow_limiter

@@ -21,9 +21,10 @@ from pathlib import Path
 from typing import Any
 
 from .. import motion
+from ..video.options import AnalysisOptions
 from ..viz import pair_pictures
 from .jobs import Job, JobResult, ProgressFn
-from .options import check_video_options, video_kwargs
+from .options import check_video_options, video_plan
 from .pairs import analyse_pair, timeline_png
 
 __all__ = ["analyze_video_runner", "chart_series", "deferred_files", "expected_pairs",
@@ -113,14 +114,11 @@ def analyze_video_runner(
     """Run :func:`flowdir.analyze_video` on ``path`` with the job's JSON ``options``."""
     from .. import video
 
-    kwargs, params, annotate = video_kwargs(options)
+    o, annotate = video_plan(options)
     name = filename or path.name
-    window = {k: kwargs[k] for k in ("start", "end", "step", "scale", "max_frames")}
+    window = {k: getattr(o, k) for k in ("start", "end", "step", "scale", "max_frames")}
     info = video.open_source(path, **window).info  # a file that is no video fails here
-    expected = expected_pairs(
-        info, start=window["start"], end=window["end"], step=window["step"],
-        max_frames=window["max_frames"],
-    )  # fmt: skip
+    expected = expected_pairs(info, start=o.start, end=o.end, step=o.step, max_frames=o.max_frames)
 
     def on_pair(done: int, _total: int | None) -> None:
         if expected:
@@ -131,16 +129,15 @@ def analyze_video_runner(
     progress(0.0, "starting")
     result = video.analyze_video(
         path,
+        o,
         annotate=outdir / "annotated.mp4" if annotate else None,
         progress=on_pair,
         cancel=cancel,
-        **kwargs,
-        **params,
     )
     if cancel.is_set():
         return JobResult(result.summary, result.rows, result.events)
     rows, events = result.rows, result.events
-    reference = kwargs["reference"]
+    reference = o.reference
     summary = dict(result.summary, source=name)
     scopes = list(dict.fromkeys(r["scope"] for r in rows))
     regions = {}
@@ -158,7 +155,7 @@ def analyze_video_runner(
     summary["regions"] = regions
     summary["timeline"] = {s: chart_series(rows, s, reference) for s in scopes}
     if rows:
-        focus = scopes[1] if len(scopes) > 1 and kwargs["regions"] else "frame"
+        focus = scopes[1] if len(scopes) > 1 and o.regions else "frame"
         row = _most_active(rows, focus) or rows[0]
         summary["pictures"] = {
             k: row[k] for k in ("pair", "t", "dt", "scope", "direction_deg", "speed", "speed_unit")
@@ -184,8 +181,7 @@ def render_file(name: str, *, job: Job, result: JobResult, upload: Path, outdir:
             timeline_png(result.rows, result.events, part, title=job.filename)
             os.replace(part, outdir / name)
         elif name in PICTURE_FILES:
-            plan = video_kwargs(job.options)
-            pngs = _pictures(upload, result.summary["pictures"], plan.kwargs, plan.params)
+            pngs = _pictures(upload, result.summary["pictures"], video_plan(job.options).options)
             for key, data in pngs.items():
                 part = outdir / f".{key}.png.part"
                 part.write_bytes(data)
@@ -194,33 +190,31 @@ def render_file(name: str, *, job: Job, result: JobResult, upload: Path, outdir:
             raise KeyError(name)
 
 
-def _pictures(
-    path: Path, pair: dict[str, Any], kwargs: dict[str, Any], params: dict[str, Any]
-) -> dict[str, bytes]:
+def _pictures(path: Path, pair: dict[str, Any], o: AnalysisOptions) -> dict[str, bytes]:
     """The pictures (PNG bytes) of the pair that starts at ``pair["t"]``."""
     from .. import video
 
     src = video.open_source(
-        path, start=pair["t"], step=kwargs["step"], scale=kwargs["scale"], max_frames=2, color=True
+        path, start=pair["t"], step=o.step, scale=o.scale, max_frames=2, color=True
     )
     frames = list(src)
     if len(frames) < 2:
         raise FileNotFoundError(f"the video no longer has the frames at t={pair['t']} s")
     f0, f1 = frames
-    region = kwargs["regions"][0] if pair["scope"] != "frame" and kwargs["regions"] else None
+    region = o.regions[0] if pair["scope"] != "frame" and o.regions else None
     _answer, flow, stats, hist = analyse_pair(
         f0.gray,
         f1.gray,
-        method=kwargs["method"],
+        method=o.method,
         dt=f1.t - f0.t,
-        reference=kwargs["reference"],
+        reference=o.reference,
         region=region,
-        camera=kwargs["camera"],
-        noise_floor=kwargs["noise_floor"],
+        camera=o.camera,
+        noise_floor=o.noise_floor,
         consistency=False,
-        params=params,
+        params=o.params,
     )
-    return pair_pictures(f0.color, flow, stats, hist, kwargs["reference"])
+    return pair_pictures(f0.color, flow, stats, hist, o.reference)
 
 
 analyze_video_runner.check_options = check_video_options  # type: ignore[attr-defined]
