@@ -309,3 +309,25 @@ def test_the_expected_pair_count_of_an_image_sequence(tmp_path, kw):
         progress=lambda done, total: totals.append(total), **kw,
     )  # fmt: skip
     assert set(totals) == {res.summary["pairs"]}, (kw, totals, res.summary["pairs"])
+
+
+def _cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "flowdir", "video", *map(str, args), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_cli_refuses_an_unknown_plot_suffix_naming_the_flag(clip, tmp_path):
+    p = _cli(clip, "--plot", tmp_path / "t.gif")
+    assert p.returncode == 2
+    (line,) = p.stderr.strip().splitlines()
+    assert line.startswith("flowdir: error: --plot ") and ".jpg" in line, line
+
+
+def test_cli_says_the_expectation_was_normalised(clip):
+    p = _cli(clip, "--expect", "400±30", "--max-frames", "3")
+    assert p.returncode == 0, p.stderr
+    assert "flowdir: warning: expect 400±30 is read as 40±30" in p.stderr

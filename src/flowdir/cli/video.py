@@ -8,7 +8,8 @@ from typing import Any
 
 import click
 
-from .common import _analysis_options, _fmt, _video_options, cli
+from ..motion import FlowdirError
+from .common import _analysis_options, _flag_message, _fmt, _video_options, cli
 
 
 @cli.command()
@@ -59,7 +60,7 @@ def video(
     \b
     Example:  flowdir video traffic.mp4 --expect 0±45 --out rows.csv --events alerts.csv
     """
-    from ..video import analyze_video, keep_freed_memory
+    from ..video import OptionError, analyze_video, keep_freed_memory
 
     keep_freed_memory()
     options = _video_options(click.get_current_context().params)
@@ -75,6 +76,8 @@ def video(
             keep_rows=False,
             progress=progress,
         )
+    except OptionError as exc:  # --plot x.gif, a --roi outside the frame: named as flags
+        raise FlowdirError(_flag_message(exc.field, str(exc))) from None
     finally:
         if bar is not None:
             bar.stop()
@@ -83,6 +86,8 @@ def video(
         click.echo(json.dumps(s))
     else:
         _print_video(s, out=out, events=events, annotate=annotate, plot=plot)
+    for w in s.get("warnings") or ():  # frames skipped or retimed, --expect normalised
+        click.echo(f"flowdir: warning: {w}", err=True)
     if result.problem:
         click.echo(f"flowdir: warning: {result.problem}; the results before it are kept", err=True)
         raise click.exceptions.Exit(1)
