@@ -25,6 +25,8 @@ __all__ = [
     "FlowField",
     "FlowStats",
     "Region",
+    "camera_components",
+    "classify_camera",
     "estimate_noise_floor",
     "forward_backward_mask",
     "grid_regions",
@@ -393,6 +395,14 @@ class CameraMotion:
     rotation : rotation of the image content, counter-clockwise on screen, in ``units``.
     scale : zoom factor (> 1: the scene grows, the camera moved closer or zoomed in).
     inlier_fraction : share of sampled pixels that follow the global motion.
+    kind : what the camera did (:func:`classify_camera`): "still" (a fixed camera,
+        at most a small sway), "pan" (translation dominant), "forward" / "backward"
+        (expansion / contraction about a focus: a camera moving along its axis or
+        zooming), "rotation", "complex"; "" when not classified.
+    ambiguous : the still/moving split or the model was unclear (see
+        :func:`flowdir.moving.scene_motion`); the kind is the better guess.
+    background_share : share of textured cells that follow this motion (the
+        background's), NaN when unknown.
     """
 
     model: str
@@ -404,6 +414,9 @@ class CameraMotion:
     rotation: float
     scale: float
     inlier_fraction: float
+    kind: str = ""
+    ambiguous: bool = False
+    background_share: float = math.nan
 
     def flow(
         self, shape: tuple[int, int], step: int = 1
@@ -412,8 +425,16 @@ class CameraMotion:
 
         With ``step`` k the grid samples every k-th pixel: cell (i, j) is pixel (k·j, k·i).
         """
-        xs, ys = _grid(shape, step)
         m = np.asarray(self.matrix)
+        if self.model != "homography" or (m[2, 0] == 0 and m[2, 1] == 0 and m[2, 2] == 1):
+            # affine: (A − I)·x + t, as broadcast sums of a row and a column (float32)
+            h, w = shape
+            x = (np.arange(w, dtype=np.float64) * step)[None, :]
+            y = (np.arange(h, dtype=np.float64) * step)[:, None]
+            ox = ((m[0, 0] - 1) * x).astype(np.float32) + (m[0, 1] * y + m[0, 2]).astype(np.float32)
+            oy = (m[1, 0] * x).astype(np.float32) + ((m[1, 1] - 1) * y + m[1, 2]).astype(np.float32)
+            return ox, oy
+        xs, ys = _grid(shape, step)
         px = m[0, 0] * xs + m[0, 1] * ys + m[0, 2]
         py = m[1, 0] * xs + m[1, 1] * ys + m[1, 2]
         if self.model == "homography":
@@ -551,6 +572,59 @@ def _noise_floor(dx: NDArray, dy: NDArray, mask: NDArray[np.bool_] | None) -> fl
 _MEDIAN_RESIDUAL_PER_SIGMA = 1.0905
 
 
+#: Image motion (px per pair at the frame's half-diagonal) below which a camera
+#: component (translation, expansion, rotation) counts as absent.
+CAMERA_STILL_PX = 1.0
+
+
+def camera_components(matrix: Any, shape: tuple[int, int]) -> tuple[float, float, float, float]:
+    """Displacements (px) the global motion ``matrix`` (3×3, frame-0 → frame-1 pixels)
+    gives a frame of ``shape`` (H, W): (translation at the centre, expansion and
+    rotation at the half-diagonal radius, the rest of the linear part there).
+
+    Expansion is signed (> 0: the scene grows about the centre). The linear part
+    ``A − I`` splits into isotropic scale (trace/2), rotation (antisymmetric part)
+    and shear (the traceless symmetric rest).
+    """
+    m = np.asarray(matrix, np.float64)
+    h, w = shape
+    c = np.array([(w - 1) / 2, (h - 1) / 2, 1.0])
+    pc = m @ c
+    pc = pc[:2] / pc[2]
+    t = float(math.hypot(pc[0] - c[0], pc[1] - c[1]))
+    r = math.hypot(w, h) / 2
+    a = m[:2, :2] / (m[2, 2] if m[2, 2] else 1.0) - np.eye(2)
+    exp = 0.5 * (a[0, 0] + a[1, 1])
+    rot = 0.5 * (a[1, 0] - a[0, 1])
+    shear = math.hypot(0.5 * (a[0, 0] - a[1, 1]), 0.5 * (a[0, 1] + a[1, 0]))
+    persp = math.hypot(m[2, 0], m[2, 1]) * r * r if m[2, 2] else 0.0
+    return t, float(exp * r), float(abs(rot) * r), float(shear * r + persp)
+
+
+def classify_camera(
+    matrix: Any, shape: tuple[int, int], *, still_px: float = CAMERA_STILL_PX
+) -> str:
+    """The kind of a global motion: "still", "pan", "forward", "backward",
+    "rotation" or "complex".
+
+    Each component's displacement (:func:`camera_components`) is compared; the
+    largest names the kind when it reaches ``still_px`` and is at least 1.5 × every
+    other (else "complex"). An expansion of 2 % per pair on a 640 × 480 frame is
+    8 px at the corners: "forward", however small the translation at the centre.
+    """
+    t, e, r, rest = camera_components(matrix, shape)
+    parts = {"pan": t, "expansion": abs(e), "rotation": r, "complex": rest}
+    name, big = max(parts.items(), key=lambda kv: kv[1])
+    if big < still_px:
+        return "still"
+    if any(v * 1.5 > big for k, v in parts.items() if k != name) or name == "complex":
+        # a pan seen through a slight zoom stays a pan when the translation leads
+        return "complex"
+    if name == "expansion":
+        return "forward" if e > 0 else "backward"
+    return name
+
+
 def _fit_camera(
     dx: NDArray[np.float32],
     dy: NDArray[np.float32],
@@ -609,6 +683,7 @@ def _fit_camera(
         rotation=rot,
         scale=float(math.sqrt(abs(np.linalg.det(m[:2, :2])))),
         inlier_fraction=float(inl.mean()) if inl is not None and inl.size else 0.0,
+        kind=classify_camera(m, full_shape),
     )
 
 

@@ -37,10 +37,19 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .field import CameraMotion, FlowField
+from . import motion as _motion
+from .field import CameraMotion, FlowField, _fit_camera
 from .motion import FlowdirError
 
-__all__ = ["MIN_NOISE", "MotionEvidence", "Persistence", "frame_noise", "motion_mask"]
+__all__ = [
+    "MIN_NOISE",
+    "MotionEvidence",
+    "Persistence",
+    "SceneMotion",
+    "frame_noise",
+    "motion_mask",
+    "scene_motion",
+]
 
 #: Smallest noise σ (gray levels, of the half-resolution frame difference) ever used.
 #: H.264 leaves most still pixels exactly unchanged (MAD 0); 8-bit rounding alone is
@@ -369,11 +378,46 @@ def motion_mask(
     h, w = f0.shape
     fx, fy, valid = _flow_grid(flow, (h, w), step)
 
+    return _evidence(
+        f0,
+        f1,
+        fx,
+        fy,
+        valid,
+        camera,
+        step=step,
+        noise=noise,
+        window=window,
+        threshold=threshold,
+        explained=explained,
+        min_flow=min_flow,
+        grow=grow,
+    )
+
+
+def _evidence(
+    f0: NDArray[np.float32],
+    f1: NDArray[np.float32],
+    fx: NDArray[np.float32],
+    fy: NDArray[np.float32],
+    valid: NDArray[np.bool_] | None,
+    camera: Any,
+    *,
+    step: int,
+    noise: float | None,
+    window: int,
+    threshold: float,
+    explained: float,
+    min_flow: float,
+    grow: int,
+) -> MotionEvidence:
+    """:func:`motion_mask` on frames and flow already on the evidence grid."""
+    h, w = f0.shape
     if camera is None:
         cx = cy = None
     elif isinstance(camera, CameraMotion):
-        cx, cy = camera.flow(np.shape(g0), step)
-        cx, cy = cx[:h, :w] / step, cy[:h, :w] / step
+        cx, cy = camera.flow((h, w), step)
+        cx, cy = cx / np.float32(step), cy / np.float32(step)
     elif isinstance(camera, str):
         if camera != "translation":
             raise FlowdirError(
@@ -543,3 +587,362 @@ class Persistence:
         self.area = float(np.count_nonzero(kept) * step * step)
         self.moving = self.area >= self.min_area
         return kept
+
+
+# --- whose motion is the camera's ------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class SceneMotion:
+    """What :func:`scene_motion` decided for one pair.
+
+    Attributes
+    ----------
+    evidence : MotionEvidence
+        The moving cells, relative to the background's motion (the camera null).
+    camera : CameraMotion or None
+        The background's motion with ``kind`` ("still" for a fixed camera, with its
+        small sway as the matrix), ``ambiguous`` and ``background_share``; None
+        when no camera model was asked for (``camera=None``: a fixed camera is
+        assumed, its sway still taken out of the evidence).
+    still_share : float
+        Share of textured cells whose flow is near zero (below ``still_flow``).
+    """
+
+    evidence: MotionEvidence
+    camera: CameraMotion | None
+    still_share: float
+
+
+def _sway(
+    f0: NDArray[np.float32],
+    f1: NDArray[np.float32],
+    fx: NDArray,
+    fy: NDArray,
+    keep: NDArray[np.bool_],
+    k: int = 3,
+) -> NDArray[np.float64]:
+    """Affine motion (2 × 3, cells) frame0 → frame1 of the cells ``keep`` (the still
+    background), refined on the frames by robust Gauss–Newton from their median flow.
+
+    A camera that sways is not a pure translation: a slight roll or zoom moves the
+    corners by a fraction of a pixel the other way, enough for a static high-contrast
+    edge to "move" under a translation null (the car park's alerts at 0.16 s, 28.7 s).
+    """
+    h, w = f0.shape
+    m = np.zeros((2, 3))
+    inner = (slice(2, h - 2, k), slice(2, w - 2, k))
+    sel = keep[inner]
+    a = ((f0[2:-2, 3:-1] - f0[2:-2, 1:-3]) * np.float32(0.5))[::k, ::k][sel]
+    b = ((f0[3:-1, 2:-2] - f0[1:-3, 2:-2]) * np.float32(0.5))[::k, ::k][sel]
+    if a.size < 24:
+        return m
+    m[0, 2] = float(np.median(fx[inner][sel]))
+    m[1, 2] = float(np.median(fy[inner][sel]))
+    bx, by = _base(h, w, 1)
+    px, py = bx[inner][sel], by[inner][sel]
+    cx, cy = (w - 1) / 2, (h - 1) / 2
+    xc, yc = (px - cx) / w, (py - cy) / w  # centred, scaled: a well-conditioned system
+    ref = f0[inner][sel]
+    jac = np.stack([a, a * xc, a * yc, b, b * xc, b * yc], 1).astype(np.float64)
+    p = np.array([m[0, 2], 0.0, 0.0, m[1, 2], 0.0, 0.0])  # about the centre, per width
+    for _ in range(3):
+        ux = p[0] + p[1] * xc + p[2] * yc
+        uy = p[3] + p[4] * xc + p[5] * yc
+        wf = cv2.remap(
+            f1,
+            (px + ux).astype(np.float32).reshape(1, -1),
+            (py + uy).astype(np.float32).reshape(1, -1),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        ).ravel()
+        r = wf - ref
+        r -= np.float32(np.median(r))
+        ok = np.abs(r) <= max(3.0 * _trimmed_sigma(r), 1.0)
+        jk = jac[ok]
+        hm = jk.T @ jk
+        if np.trace(hm) < 1.0 or np.linalg.cond(hm) > 1e8:
+            break
+        d = np.linalg.solve(hm, -(jk.T @ r[ok].astype(np.float64)))
+        p += d
+        if abs(d[0]) + abs(d[3]) < 0.01:
+            break
+    # back to x' = A x + t in cells: u = p0 + p1 (x − cx)/w + p2 (y − cy)/w
+    m[0] = [p[1] / w, p[2] / w, p[0] - (p[1] * cx + p[2] * cy) / w]
+    m[1] = [p[4] / w, p[5] / w, p[3] - (p[4] * cx + p[5] * cy) / w]
+    return m
+
+
+def _expansion(
+    fx: NDArray, fy: NDArray, cells: NDArray[np.bool_], k: int = 2
+) -> tuple[int, float] | None:
+    """Whether the moving cells' flow radiates from one point in (or near) the frame:
+    (+1 outward / −1 inward, the magnitude-weighted share of radial cells), or None.
+
+    A camera moving along its axis makes every static point move along the line
+    from the focus of expansion (FOE), by an amount that depends on its depth: no
+    affine model fits a dashcam's flow, but the directions still meet at the FOE.
+    The FOE is the least-squares point nearest every cell's flow line; parallel
+    flows (a pan, a car crossing the view) leave it undefined: None. A cell is
+    radial when its flow is within 30° of the FOE → cell direction (or its
+    opposite); the cells must lie around the FOE (4 of 8 octants: below a horizon will do).
+    """
+    h, w = fx.shape
+    sel = cells[::k, ::k]
+    if np.count_nonzero(sel) < 50:
+        return None
+    ys, xs = np.nonzero(sel)
+    xs, ys = (xs * k).astype(np.float64), (ys * k).astype(np.float64)
+    u, v = fx[::k, ::k][sel].astype(np.float64), fy[::k, ::k][sel].astype(np.float64)
+    mag = np.hypot(u, v)
+    nx, ny = -v / mag, u / mag
+    wgt = mag
+    a = np.array([[wgt @ (nx * nx), wgt @ (nx * ny)], [wgt @ (nx * ny), wgt @ (ny * ny)]])
+    c = nx * xs + ny * ys
+    rhs = np.array([wgt @ (nx * c), wgt @ (ny * c)])
+    ev = np.linalg.eigvalsh(a)
+    if ev[0] < 0.05 * ev[1]:
+        return None
+    foe = np.linalg.solve(a, rhs)
+    if not (-0.25 * w <= foe[0] <= 1.25 * w and -0.25 * h <= foe[1] <= 1.25 * h):
+        return None
+    rx, ry = xs - foe[0], ys - foe[1]
+    rr = np.hypot(rx, ry)
+    ok = rr > 2
+    cos = (u * rx + v * ry)[ok] / (mag[ok] * rr[ok])
+    wm = mag[ok]
+    out = float(wm @ (cos > 0.866)) / float(wm.sum())
+    inw = float(wm @ (cos < -0.866)) / float(wm.sum())
+    octant = ((np.arctan2(ry[ok], rx[ok]) + np.pi) / (np.pi / 4)).astype(int) % 8
+    cover = np.bincount(octant, minlength=8) >= max(3, 0.02 * octant.size)
+    if cover.sum() < 4:
+        return None
+    share, sign = (out, 1) if out >= inw else (inw, -1)
+    return (sign, share) if share >= 0.6 else None
+
+
+def _spread(cells: NDArray[np.bool_]) -> bool:
+    """Whether ``cells`` lie around the frame: in at least 3 of its 4 quadrants (each
+    with ≥ 0.5 % of its cells), as a still background around a big mover does; a
+    static overlay (a logo, a timestamp) over a pan sits in one place."""
+    h, w = cells.shape
+    qs = [cells[: h // 2, : w // 2], cells[: h // 2, w // 2 :], cells[h // 2 :, : w // 2]]
+    qs.append(cells[h // 2 :, w // 2 :])
+    return sum(float(q.mean()) >= 0.005 for q in qs if q.size) >= 3
+
+
+def _camera_from(
+    m_cells: NDArray[np.float64], step: int, full: tuple[int, int], kind: str, **kw: Any
+) -> CameraMotion:
+    """A CameraMotion (full-resolution pixels) from a 2 × 3 displacement matrix in cells."""
+    m = np.eye(3)
+    m[:2, :2] += m_cells[:, :2]
+    m[:2, 2] = m_cells[:, 2] * step
+    fh, fw = full
+    c = np.array([(fw - 1) / 2, (fh - 1) / 2, 1.0])
+    pc = m @ c
+    dx, dy = float(pc[0] - c[0]), float(pc[1] - c[1])
+    return CameraMotion(
+        model="affine",
+        matrix=m.tolist(),
+        dx=dx,
+        dy=dy,
+        speed=math.nan,  # filled by the caller, who knows dt and the reference
+        direction=math.nan,
+        rotation=float(_motion.direction(m[0, 0], m[1, 0])),
+        scale=float(math.sqrt(abs(np.linalg.det(m[:2, :2])))),
+        inlier_fraction=math.nan,
+        kind=kind,
+        **kw,
+    )
+
+
+def scene_motion(
+    frame0: Any,
+    frame1: Any,
+    flow: FlowField | NDArray,
+    *,
+    camera: str | None = "affine",
+    step: int = 2,
+    noise: float | None = None,
+    still_flow: float = 1.0,
+    still_band: tuple[float, float] = (0.15, 0.35),
+    min_inliers: float = 0.5,
+    reference: str = "right-ccw",
+    **mask_options: Any,
+) -> SceneMotion:
+    """Which motion is the camera's (the background's), and what moves relative to it.
+
+    The camera's motion is the *background's*, not the majority's: a car filling
+    60 % of a fixed camera's view is an object, not a pan. Per pair:
+
+    1. Textured cells (gradient ≥ 3 gray levels per cell, valid flow) whose flow is
+       below ``still_flow`` px per pair are the *still* candidates; ``still_share``
+       is their share of the textured cells.
+    2. ``still_share`` ≥ ``still_band[1]``, and no global model (below) explains
+       the still cells as part of a larger motion: the camera is **still**. Its
+       sway, an affine motion fitted on the still cells on the frames themselves
+       (:func:`_sway`, sub-pixel), is the null.
+    3. Otherwise (``camera`` given) the global motion is fitted with RANSAC on the
+       textured cells (:func:`flowdir.field._fit_camera`, the same fit
+       :meth:`FlowField.statistics` uses) and classified
+       (:func:`flowdir.field.classify_camera`): "pan", "forward" (a dashcam:
+       expansion about a focus, whose still centre does not make it a still
+       camera because the expansion model explains those cells too),
+       "backward", "rotation", "complex". A fit whose inliers cover most still
+       cells and most textured cells wins over "still".
+    4. ``ambiguous`` is set, instead of guessing, when ``still_share`` lies in
+       ``still_band``, or the RANSAC inliers are fewer than ``min_inliers`` of the
+       textured cells while few cells are still.
+
+    The evidence is :func:`motion_mask` relative to that null, computed once.
+
+    Parameters
+    ----------
+    frame0, frame1, flow
+        As for :func:`motion_mask` (flow in px per pair, full resolution).
+    camera : {"affine", "homography"} or None
+        The model fitted when the camera may move; None: a fixed camera is
+        assumed (only its sway is taken out) and ``.camera`` is None.
+    step : {1, 2, 4}
+        Evidence grid step (px of the full frame).
+    noise : float, optional
+        Noise σ for :func:`motion_mask` (default: estimated per pair).
+    still_flow : float
+        Flow length (px per pair, full resolution) below which a cell is "still".
+    still_band : (low, high)
+        Still shares between these make the split ambiguous; at or above ``high``
+        the camera is still, below ``low`` it moves.
+    min_inliers : float
+        Least RANSAC inlier share (of textured cells) for a confident moving camera.
+    reference : str
+        Reference of the camera's ``direction``.
+    **mask_options
+        Passed to :func:`motion_mask` (``threshold``, ``window``, ``grow`` …).
+
+    Returns
+    -------
+    SceneMotion
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from flowdir.field import FlowField
+    >>> from flowdir import evaluate
+    >>> a = evaluate.texture((96, 128), seed=2)
+    >>> zero = FlowField(np.zeros(a.shape), np.zeros(a.shape))
+    >>> sm = scene_motion(a, a, zero)
+    >>> sm.camera.kind, sm.camera.ambiguous, bool(sm.evidence.mask.any())
+    ('still', False, False)
+    """
+    step = _check_step(step)
+    if camera is not None:
+        camera = _motion._choice("camera", camera, ("affine", "homography"))
+    g0, g1 = _gray("frame0", frame0), _gray("frame1", frame1)
+    if g0.shape != g1.shape:
+        raise FlowdirError(f"frames differ in size: {g0.shape} vs {g1.shape}")
+    f0, f1 = _down(g0, step), _down(g1, step)
+    h, w = f0.shape
+    fx, fy, valid = _flow_grid(flow, (h, w), step)
+    dt = flow.dt if isinstance(flow, FlowField) else None
+
+    gxx = np.zeros((h, w), np.float32)
+    gxx[:, 1:-1] = (f0[:, 2:] - f0[:, :-2]) * np.float32(0.5)
+    gyy = np.zeros((h, w), np.float32)
+    gyy[1:-1] = (f0[2:] - f0[:-2]) * np.float32(0.5)
+    textured = gxx * gxx + gyy * gyy >= np.float32(9.0)
+    if valid is not None:
+        textured &= valid
+    n_tex = int(np.count_nonzero(textured))
+    sf = np.float32(still_flow / step)
+    near = (fx * fx + fy * fy < sf * sf) & textured
+    share = float(np.count_nonzero(near)) / n_tex if n_tex else 1.0
+
+    lo, hi = still_band
+    kind, ambiguous, moving_cam, support = "still", False, False, share
+    fitted: CameraMotion | None = None
+
+    def fit() -> CameraMotion | None:
+        kk = 2 if h * w > 4000 else 1
+        return _fit_camera(
+            fx[::kk, ::kk] * step,
+            fy[::kk, ::kk] * step,
+            textured[::kk, ::kk],
+            camera,  # type: ignore[arg-type]
+            max(2.0 * still_flow, 1.0),
+            reference,
+            "deg",
+            dt,
+            step * kk,
+            g0.shape,
+        )
+
+    if camera is not None and n_tex >= 24 and share < 0.6:
+        # 1. a camera moving along its axis: flow radiating from a focus in the frame
+        radial = _expansion(fx, fy, textured & ~near)
+        if radial is not None and (share < hi or radial[1] >= 0.85):
+            moving_cam = True
+            kind = "forward" if radial[0] > 0 else "backward"
+            ambiguous = radial[1] < 0.7
+            fitted = fit()
+            moving_cam = fitted is not None
+            support = fitted.inlier_fraction if fitted is not None else share
+        else:
+            # 2. one global motion (RANSAC) against the still background
+            fitted = fit()
+            inl = math.nan if fitted is None else fitted.inlier_fraction
+            spread = _spread(near)
+            if fitted is None or fitted.kind == "still":
+                ambiguous = share < lo and fitted is None
+            elif share >= hi:
+                # still background holds; a rival of similar support makes it a split
+                ambiguous = inl >= 0.5 * share
+            elif share >= lo or (share >= 0.5 * lo and spread):
+                # little still, but around the frame (a car filling the view): a fixed
+                # camera whose background the mover hides; said to be unsure
+                ambiguous = True
+                if not spread and inl >= share + 0.3:
+                    moving_cam, kind, support = True, fitted.kind, inl
+            else:
+                moving_cam, kind, support = True, fitted.kind, inl
+                ambiguous = inl < min_inliers
+
+    if moving_cam:
+        cam = CameraMotion(
+            **{
+                **fitted.__dict__,
+                "kind": kind,
+                "ambiguous": bool(ambiguous),
+                "background_share": support,
+            }
+        )
+        null: Any = cam
+    else:
+        m = _sway(f0, f1, fx, fy, near)
+        cam = _camera_from(
+            m, step, g0.shape, "still", ambiguous=bool(ambiguous), background_share=share
+        )
+        if float(np.abs(m[:, :2]).max()) * max(h, w) < 0.05:
+            null = (float(m[0, 2]) * step, float(m[1, 2]) * step)  # a translation: cheaper
+        else:
+            null = cam
+        spd, ang, _ = _motion.polar(
+            cam.dx, cam.dy, dt=dt, reference=reference, noise_floor=still_flow
+        )
+        cam = CameraMotion(
+            **{
+                **cam.__dict__,
+                "speed": float(spd),
+                "direction": float(ang),
+                "inlier_fraction": share,
+            }
+        )
+    opts = {"window": 5, "threshold": 2.0, "explained": 0.5, "min_flow": 0.25, "grow": 2}
+    unknown = set(mask_options) - set(opts)
+    if unknown:
+        raise FlowdirError(f"scene_motion: unknown option(s) {', '.join(sorted(unknown))}")
+    opts.update(mask_options)
+    if opts["window"] < 1 or opts["window"] % 2 == 0:
+        raise FlowdirError(f"window must be an odd number of cells ≥ 1; got {opts['window']}")
+    ev = _evidence(f0, f1, fx, fy, valid, null, step=step, noise=noise, **opts)
+    return SceneMotion(evidence=ev, camera=cam if camera is not None else None, still_share=share)
