@@ -116,3 +116,45 @@ def test_unit_vector_roundtrip_through_mean():
         assert circular.mean_direction([ux], [uy]).direction == pytest.approx(
             a if a != -180 else 180
         )
+
+
+# --- direction modes (issue 12) ---------------------------------------------------
+
+
+def test_modes_two_opposite_streams_at_their_true_angles():
+    from flowdir.circular import modes
+
+    rng = np.random.default_rng(0)
+    a = np.r_[rng.normal(92, 8, 500), rng.normal(-88, 8, 500)]
+    ms = modes(a)
+    assert len(ms) == 2
+    got = sorted((round(m.direction), round(m.share, 2)) for m in ms)
+    assert got[0][0] == pytest.approx(-88, abs=2) and got[1][0] == pytest.approx(92, abs=2)
+    assert got[0][1] == got[1][1] == 0.5
+    assert all(m.coherence > 0.95 for m in ms)
+
+
+def test_modes_one_spread_stream_is_one_mode():
+    from flowdir.circular import modes
+
+    rng = np.random.default_rng(1)
+    ms = modes(rng.normal(30, 35, 3000))
+    assert len(ms) == 1 and ms[0].share == 1.0
+    assert ms[0].direction == pytest.approx(30, abs=3)
+
+
+def test_modes_three_streams_weights_share_and_separation():
+    from flowdir.circular import modes
+
+    rng = np.random.default_rng(2)
+    a = np.r_[rng.normal(0, 8, 400), rng.normal(120, 8, 300), rng.normal(-120, 8, 300)]
+    ms = modes(a)
+    assert [round(m.share, 1) for m in ms] == [0.4, 0.3, 0.3]
+    assert sorted(round(m.direction / 10) * 10 for m in ms) == [-120, 0, 120]
+    # weights count, and a stream under 15 % is no mode
+    w = np.r_[np.ones(400), np.full(300, 0.1), np.full(300, 0.1)]
+    assert len(modes(a, weights=w)) == 1
+    # two streams 30° apart (< 45°) are one mode; wrap-around at ±180 is one mode
+    assert len(modes(np.r_[rng.normal(0, 3, 500), rng.normal(30, 3, 500)])) == 1
+    assert len(modes(np.r_[rng.normal(178, 3, 500), rng.normal(-178, 3, 500)])) == 1
+    assert modes([np.nan, np.nan]) == []

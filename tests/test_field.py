@@ -77,7 +77,19 @@ def test_magnitude_weighting():
     dx[: H // 2] = 3
     dy[H // 2 :] = -1
     s = FlowField(dx, dy).statistics()
-    assert s.dominant_direction == pytest.approx(math.degrees(math.atan2(1, 3)), abs=1e-4)
+    # two streams 90° apart: the main mode (by magnitude, 75 %) is the direction
+    # (issue 12), the other is the second mode
+    assert s.dominant_direction == pytest.approx(0.0, abs=1e-4)
+    assert s.direction_share == pytest.approx(0.75, abs=1e-3)
+    assert s.direction2 == pytest.approx(90.0, abs=1e-4)
+    assert s.direction2_share == pytest.approx(0.25, abs=1e-3)
+    # within one mode (30° apart) the mean follows the long vectors
+    dy2 = np.where(dy < 0, -math.tan(math.radians(30)), 0).astype(np.float32)
+    dx2 = np.where(dy < 0, 1.0, dx).astype(np.float32)
+    s = FlowField(dx2, dy2).statistics()
+    want = math.degrees(math.atan2(-dy2.sum(), dx2.sum()))
+    assert s.dominant_direction == pytest.approx(want, abs=1e-3)
+    assert s.direction_share == 1.0 and math.isnan(s.direction2)
     h = FlowField(dx, dy).histogram(bins=4, weights="count")
     assert h.values.tolist() == [H * W / 2, H * W / 2, 0, 0]
 
@@ -200,3 +212,42 @@ def test_motion_of_a_field_y_up_only_flips_vy():
     down, up = f.motion(), f.motion(y_axis="up")
     assert down.vy[40, 50] == 1 and up.vy[40, 50] == -1
     assert down.direction[40, 50] == up.direction[40, 50] == pytest.approx(-45)
+
+
+def test_moving_mask_min_area_and_still_stats():
+    # two boxes moving opposite ways: the direction is the main mode's, not their mean
+    dx = np.zeros((H, W), np.float32)
+    dy = np.zeros((H, W), np.float32)
+    dy[10:40, 10:40] = -3.0  # up, 900 px
+    dy[50:70, 60:90] = 3.0  # down, 600 px
+    dx[80:, :] = 0.3  # "noise" the mask says does not move
+    mask = np.zeros((H // 2, W // 2), bool)
+    mask[5:20, 5:20] = mask[25:35, 30:45] = True
+    s = FlowField(dx, dy).statistics(moving=mask, moving_step=2)
+    assert s.moving_area == 900 + 600
+    assert s.dominant_direction == pytest.approx(90.0, abs=1e-3)
+    assert s.direction_share == pytest.approx(0.6, abs=1e-3)
+    assert s.direction2 == pytest.approx(-90.0, abs=1e-3)
+    assert s.speed_median == pytest.approx(3.0)
+    # with sampling the area is still px² of the field
+    assert FlowField(dx, dy).statistics(moving=mask, moving_step=2, sample=2).moving_area == 1500
+    # below min_area nothing moves
+    st = FlowField(dx, dy).statistics(moving=mask, moving_step=2, min_area=2000)
+    assert math.isnan(st.dominant_direction) and st.speed_median == 0 and st.moving_area == 0
+    d = st.to_dict()
+    assert d["dominant_direction_deg"] is None and d["direction2_deg"] is None
+    assert {"moving_area_px2", "direction_share", "direction2_share"} <= set(d)
+    assert s.still().to_dict()["speed"] == 0.0
+
+
+def test_statistics_takes_a_fitted_camera():
+    from flowdir.field import CameraMotion
+
+    f = block_field(bx=2.0, bg=(-1.0, 0.0))
+    cam = CameraMotion(
+        "affine", [[1, 0, -1.0], [0, 1, 0], [0, 0, 1]], -1.0, 0, 1, 180, 0, 1, 1, kind="pan"
+    )
+    s = f.statistics(camera=cam)
+    assert s.camera is cam
+    assert s.objects.dominant_direction == pytest.approx(0.0, abs=1e-3)
+    assert s.objects.speed_median == pytest.approx(3.0, abs=1e-3)

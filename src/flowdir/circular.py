@@ -27,10 +27,12 @@ from .motion import FlowdirError
 __all__ = [
     "CircularMean",
     "Histogram",
+    "Mode",
     "from_sums",
     "histogram",
     "mean_angle",
     "mean_direction",
+    "modes",
     "smooth",
 ]
 
@@ -302,3 +304,137 @@ def histogram(
     if units == "rad":
         centers, width = motion.to_radians(centers, "deg"), float(motion.to_radians(width, "deg"))
     return Histogram(centers, values, width, weights, motion._reference(reference).name, units)
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One direction mode: its circular mean ``direction`` (reference, units), the
+    ``share`` of the total weight it holds (0..1) and its ``coherence`` (resultant
+    length of its members)."""
+
+    direction: float
+    share: float
+    coherence: float
+
+
+#: Least share of the weight a direction mode must hold (:func:`modes`).
+MODE_MIN_SHARE = 0.15
+#: Least separation between two modes, degrees (:func:`modes`).
+MODE_MIN_SEPARATION = 45.0
+
+
+def modes(
+    angles: ArrayLike,
+    *,
+    weights: ArrayLike | None = None,
+    reference: str = "right-ccw",
+    units: motion.Units = "deg",
+    bins: int = 72,
+    bandwidth: float = 12.0,
+    min_share: float = MODE_MIN_SHARE,
+    min_separation: float = MODE_MIN_SEPARATION,
+    max_modes: int = 4,
+) -> list[Mode]:
+    """The direction modes of weighted angles, largest share first (NaNs skipped).
+
+    A weighted circular histogram (``bins`` bins) is smoothed with a wrapped
+    Gaussian of σ = ``bandwidth`` degrees; its local maxima are the candidate
+    modes. Every angle belongs to its nearest candidate; a candidate whose share
+    of the weight is below ``min_share`` (15 %), or that lies within
+    ``min_separation`` (45°) of a larger one, gives its angles to the rest, until
+    every mode holds ≥ 15 % and is ≥ 45° from every other. A mode's direction is
+    the circular mean of its angles (so it is not quantised to the bins). Two
+    opposite streams of 50 % each give two modes at their true directions; one
+    stream, however spread, gives one; nothing (all NaN or zero weight) gives [].
+
+    Examples
+    --------
+    >>> ms = modes([88, 90, 90, 92, -92, -90, -88])
+    >>> [(round(m.direction), round(m.share, 2)) for m in ms]
+    [(90, 0.57), (-90, 0.43)]
+    >>> len(modes([80, 85, 90, 95, 100, 110]))
+    1
+    """
+    a = np.asarray(angles, dtype=np.float64).ravel()
+    w = (
+        np.ones_like(a)
+        if weights is None
+        else np.broadcast_to(np.asarray(weights, float).ravel(), a.shape)
+    )
+    keep = np.isfinite(a) & np.isfinite(w) & (w > 0)
+    if not keep.any():
+        return []
+    ux, uy = motion.unit_vector(a[keep], reference=reference, units=units)
+    wk = w[keep]
+    total = float(wk.sum())
+    # positions on the circle (image axes, radians): only the histogram uses them
+    theta = np.mod(np.arctan2(uy, ux), 2 * np.pi)
+    width = 2 * np.pi / bins
+    idx = np.minimum((theta / width).astype(int), bins - 1)
+    hist = np.bincount(idx, weights=wk, minlength=bins)
+    sig = math.radians(bandwidth) / width  # in bins
+    half = min(int(math.ceil(3 * sig)), bins // 2)
+    off = np.arange(-half, half + 1)
+    kern = np.exp(-0.5 * (off / max(sig, 1e-9)) ** 2)
+    sm = np.zeros(bins)
+    for o, kv in zip(off, kern, strict=True):
+        sm += kv * np.roll(hist, o)
+    peaks = [
+        i for i in range(bins) if sm[i] > 0 and sm[i] >= sm[i - 1] and sm[i] > sm[(i + 1) % bins]
+    ]
+    if not peaks:
+        peaks = [int(np.argmax(sm))]
+    centers = [(i + 0.5) * width for i in peaks]
+    sep = math.radians(min_separation)
+
+    def assign(cs: list[float]) -> NDArray[np.int64]:
+        d = np.abs(np.angle(np.exp(1j * (theta[:, None] - np.asarray(cs)[None, :]))))
+        return np.argmin(d, axis=1)
+
+    while True:
+        lab = assign(centers)
+        share = np.bincount(lab, weights=wk, minlength=len(centers)) / total
+        # means of the members: the centres move to the data
+        cx = np.bincount(lab, weights=wk * ux, minlength=len(centers))
+        cy = np.bincount(lab, weights=wk * uy, minlength=len(centers))
+        centers = [
+            float(np.mod(math.atan2(y, x), 2 * np.pi)) if (x or y) else c
+            for x, y, c in zip(cx, cy, centers, strict=True)
+        ]
+        if len(centers) == 1:
+            break
+        order = np.argsort(share)
+        drop = None
+        for i in order:  # the smallest offender goes first
+            near = any(
+                j != i
+                and share[j] >= share[i]
+                and abs(math.remainder(centers[i] - centers[j], 2 * np.pi)) < sep
+                for j in range(len(centers))
+            )
+            if share[i] < min_share or near:
+                drop = int(i)
+                break
+        if drop is None and len(centers) <= max_modes:
+            break
+        if drop is None:
+            drop = int(order[0])
+        del centers[drop]
+    lab = assign(centers)
+    out = []
+    for k in range(len(centers)):
+        m = lab == k
+        mk = wk[m]
+        if not m.any():
+            continue
+        c = _summary(
+            float(mk @ ux[m]),
+            float(mk @ uy[m]),
+            float(mk.sum()),
+            int(m.sum()),
+            reference,
+            "down",
+            units,
+        )
+        out.append(Mode(c.direction, float(mk.sum()) / total, c.coherence))
+    return sorted(out, key=lambda m: -m.share)

@@ -155,8 +155,11 @@ class FlowField:
         region: Region | None = None,
         noise_floor: float | None = None,
         use_valid: bool = True,
-        camera: CameraModel | None = None,
+        camera: CameraModel | CameraMotion | None = None,
         sample: int = 1,
+        moving: NDArray[np.bool_] | None = None,
+        moving_step: int = 1,
+        min_area: float = 0.0,
     ) -> FlowStats:
         """Dominant direction, coherence, speed and moving fraction of the field.
 
@@ -177,10 +180,25 @@ class FlowField:
         sample : int
             Use every ``sample``-th pixel in each direction: medians and means of
             tens of thousands of pixels are as good as of millions, and cheaper.
+        moving : (h, w) bool, optional
+            Which pixels move (e.g. :attr:`flowdir.moving.MotionEvidence.mask`, on a
+            grid of step ``moving_step``: cell (i, j) is pixel (step·j, step·i)),
+            instead of "longer than the noise floor".
+        moving_step : int
+            Grid step of ``moving`` (px of the field).
+        min_area : float
+            Least moving area (px² of the field) for anything to move: below it the
+            statistics are :meth:`FlowStats.still`'s.
+        camera : {"affine", "homography"} or CameraMotion, optional
+            A fitted :class:`CameraMotion` (e.g. :func:`flowdir.moving.scene_motion`'s)
+            is used as it is, without fitting again.
 
         Returns
         -------
         FlowStats
+            Its ``dominant_direction`` is the main direction mode's mean when the
+            moving pixels' directions are multi-modal (:func:`flowdir.circular.modes`),
+            with ``direction_share`` and ``direction2``/``direction2_share``.
         """
         k = int(sample)
         if k < 1:
@@ -190,17 +208,25 @@ class FlowField:
         floor = (
             _noise_floor(dx, dy, sel) if noise_floor is None else motion._check_floor(noise_floor)
         )
-        out = _stats(dx, dy, sel, n_region, floor, self.dt, reference, units)
+        mov = None if moving is None else _moving_on(moving, moving_step, self.shape, k)
+        out = _stats(dx, dy, sel, n_region, floor, self.dt, reference, units, mov, k)
+        if out.moving_area < min_area:
+            out = out.still()
         if camera is None:
             return out
-        model = motion._choice("camera", camera, ("affine", "homography"))
-        cam = _fit_camera(
-            dx, dy, sel, model, max(floor, 0.1), reference, units, self.dt, k, self.shape
-        )
+        if isinstance(camera, CameraMotion):
+            cam = camera
+        else:
+            model = motion._choice("camera", camera, ("affine", "homography"))
+            cam = _fit_camera(
+                dx, dy, sel, model, max(floor, 0.1), reference, units, self.dt, k, self.shape
+            )
         if cam is None:
             return FlowStats(**{**out.__dict__, "camera": None, "objects": None})
         cx, cy = cam.flow(dx.shape, step=k)
-        objects = _stats(dx - cx, dy - cy, sel, n_region, floor, self.dt, reference, units)
+        objects = _stats(dx - cx, dy - cy, sel, n_region, floor, self.dt, reference, units, mov, k)
+        if objects.moving_area < min_area:
+            objects = objects.still()
         return FlowStats(**{**out.__dict__, "camera": cam, "objects": objects})
 
     def grid_statistics(
@@ -480,6 +506,13 @@ class FlowStats:
         The global motion, when asked for.
     objects : FlowStats or None
         Statistics of the residual motion after removing ``camera``.
+    moving_area : float
+        Moving area, px² of the analysed field (moving pixels × sample²).
+    direction_share : float
+        Share of the moving weight (magnitude) in the main direction mode: 1 when
+        unimodal, NaN when nothing moves.
+    direction2, direction2_share : float
+        The second direction mode and its share (NaN and 0 when unimodal).
     """
 
     dominant_direction: float
@@ -500,10 +533,40 @@ class FlowStats:
     units: str
     camera: CameraMotion | None = None
     objects: FlowStats | None = None
+    moving_area: float = 0.0
+    direction_share: float = math.nan
+    direction2: float = math.nan
+    direction2_share: float = 0.0
 
     @property
     def moving(self) -> bool:
         return math.isfinite(self.dominant_direction)
+
+    def still(self) -> FlowStats:
+        """The "nothing moves" version of these statistics (a still pair): no
+        direction (NaN), speeds and moving area 0; the pixel counts, noise floor,
+        camera and units are kept."""
+        nan = math.nan
+        return FlowStats(
+            **{
+                **self.__dict__,
+                "dominant_direction": nan,
+                "coherence": nan,
+                "spread": nan,
+                "speed_median": 0.0,
+                "speed_mean": 0.0,
+                "speed_p10": 0.0,
+                "speed_p90": 0.0,
+                "mean_dx": 0.0,
+                "mean_dy": 0.0,
+                "moving_fraction": 0.0,
+                "objects": None if self.objects is None else self.objects.still(),
+                "moving_area": 0.0,
+                "direction_share": nan,
+                "direction2": nan,
+                "direction2_share": 0.0,
+            }
+        )
 
     @property
     def description(self) -> str:
@@ -540,6 +603,10 @@ class FlowStats:
             "reference": self.reference,
             "camera": None if self.camera is None else self.camera.to_dict(),
             "objects": None if self.objects is None else self.objects.to_dict(),
+            "moving_area_px2": self.moving_area,
+            "direction_share": num(self.direction_share),
+            "direction2_deg": num(float(motion.to_degrees(self.direction2, self.units))),
+            "direction2_share": self.direction2_share,
         }
 
 
@@ -713,12 +780,17 @@ def _stats(
     dt: float | None,
     reference: str,
     units: str,
+    moving: NDArray[np.bool_] | None = None,
+    sample: int = 1,
 ) -> FlowStats:
     # the magnitude-weighted mean direction is that of the summed displacement, so
     # the per-pixel work is one hypot, one comparison and a few sums
     x, y = (dx.ravel(), dy.ravel()) if sel is None else (dx[sel], dy[sel])
     length = np.hypot(x, y)
-    mov = length > floor
+    if moving is None:
+        mov = length > floor
+    else:
+        mov = (moving.ravel() if sel is None else moving[sel]) & (length > 0)
     lm = length[mov]
     sx = float(x[mov].sum(dtype=np.float64))
     sy = float(y[mov].sum(dtype=np.float64))
@@ -731,8 +803,17 @@ def _stats(
             p10, p50, p90, smean = p10 / dt, p50 / dt, p90 / dt, smean / dt
     else:
         p10 = p50 = p90 = smean = 0.0
+    direction, share1, d2, share2 = mean.direction, (1.0 if lm.size else math.nan), math.nan, 0.0
+    if lm.size >= 8 and mean.coherence < 0.9:  # a tight single stream needs no modes
+        xm, ym = x[mov], y[mov]
+        every = max(1, lm.size // 4000)
+        ang = motion.direction(xm[::every], ym[::every], reference=reference, units=units)
+        ms = circular.modes(ang, weights=lm[::every], reference=reference, units=units)
+        if len(ms) >= 2:
+            direction, share1 = ms[0].direction, ms[0].share
+            d2, share2 = ms[1].direction, ms[1].share
     return FlowStats(
-        dominant_direction=mean.direction,
+        dominant_direction=direction,
         coherence=mean.coherence if lm.size else math.nan,
         spread=mean.spread if lm.size else math.nan,
         speed_median=p50,
@@ -748,4 +829,23 @@ def _stats(
         pixels=int(x.size),
         reference=motion._reference(reference).name,
         units=units,
+        moving_area=float(lm.size * sample * sample),
+        direction_share=share1,
+        direction2=d2,
+        direction2_share=share2,
     )
+
+
+def _moving_on(
+    moving: NDArray[np.bool_], step: int, shape: tuple[int, int], sample: int
+) -> NDArray[np.bool_]:
+    """A moving mask on a ``step`` grid, read at every ``sample``-th pixel of ``shape``."""
+    m = np.asarray(moving, bool)
+    if m.ndim != 2 or step < 1:
+        raise FlowdirError(f"moving must be a 2-D mask on a grid of step ≥ 1; got {m.shape}")
+    h, w = shape
+    if step == sample and m.shape == (len(range(0, h, sample)), len(range(0, w, sample))):
+        return m
+    rows = np.minimum(np.arange(0, h, sample) // step, m.shape[0] - 1)
+    cols = np.minimum(np.arange(0, w, sample) // step, m.shape[1] - 1)
+    return m[np.ix_(rows, cols)]
