@@ -164,5 +164,5 @@ def test_too_large(tmp_path, pair):
         big = encode(np.random.default_rng(0).uniform(0, 255, (400, 400)))  # ~160 kB of noise
         files = {"frame0": ("a.png", big, "image/png"), "frame1": ("b.png", big, "image/png")}
         r = c.post("/api/v1/flow", files=files)
-        assert r.status_code == 413 and r.json()["field"] == "file"
+        assert r.status_code == 413 and r.json()["field"] == "frame0"
         assert ok(c, pair)["speed"] > 0  # small ones still pass

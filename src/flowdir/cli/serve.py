@@ -41,6 +41,14 @@ from .common import cli
     help="Finished jobs and their files are deleted after this many days.",
 )
 @click.option(
+    "--job-timeout",
+    "job_timeout",
+    type=click.FloatRange(min=0, min_open=True),
+    default=3600.0,
+    show_default=True,
+    help="A job running longer than this many seconds is stopped (and fails, saying so).",
+)
+@click.option(
     "--log-level",
     type=click.Choice(["debug", "info", "warning", "error"]),
     default="info",
@@ -68,6 +76,7 @@ def serve(
     max_upload_mb: float,
     job_workers: int,
     keep_days: float,
+    job_timeout: float,
     log_level: str,
     access_log: bool,
     loop: str,
@@ -77,6 +86,9 @@ def serve(
 
     \b
     Example:  flowdir serve            # then open http://127.0.0.1:8000
+
+    Ctrl-C (or SIGTERM) stops it within seconds: open event streams end, a running
+    job stops and can be run again after the next start (POST /api/v1/jobs/ID/rerun).
     """
     import uvicorn
 
@@ -96,6 +108,7 @@ def serve(
             max_upload_mb=max_upload_mb,
             job_workers=job_workers,
             keep_days=keep_days,
+            job_timeout_s=job_timeout,
         )
     except (StoreLocked, OSError) as exc:
         raise FlowdirError(f"--data-dir: {exc}") from None
@@ -107,6 +120,35 @@ def serve(
     gc.collect()
     gc.freeze()
     keep_freed_memory()  # its video jobs run the same pipeline as `flowdir video`
-    uvicorn.run(
-        app, host=host, port=port, log_level=log_level, access_log=access_log, loop=loop, http=http
+    config = uvicorn.Config(
+        app,
+        host=host,
+        port=port,
+        log_level=log_level,
+        access_log=access_log,
+        loop=loop,
+        http=http,
+        timeout_graceful_shutdown=_GRACE_S,  # a connection that lingers does not hold it up
     )
+    _server_class()(config, app.state.jobs).run()
+
+
+_GRACE_S = 3.0
+
+
+def _server_class() -> type:
+    import uvicorn
+
+    class Server(uvicorn.Server):
+        """uvicorn's server; a signal to stop first tells the jobs and event streams."""
+
+        def __init__(self, config: uvicorn.Config, jobs: object) -> None:
+            super().__init__(config)
+            self.jobs = jobs
+
+        def handle_exit(self, sig: int, frame: object) -> None:
+            self.jobs.stop_soon()  # type: ignore[attr-defined]
+            super().handle_exit(sig, frame)  # type: ignore[arg-type]
+
+    return Server
+

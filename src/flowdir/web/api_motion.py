@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -19,7 +20,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 from .. import motion
-from .errors import ApiError
+from .errors import ApiError, error_responses
 
 __all__ = ["MAX_VECTORS", "MotionRequest", "motion_answer", "reference_screen", "router"]
 
@@ -175,9 +176,20 @@ def _screen(reference: str, direction: float | None) -> dict[str, Any]:
     return out
 
 
+def _check_fps(fps: float | list[float] | None) -> None:
+    """A frame rate whose frame time (1/fps) is a finite number of seconds."""
+    for v in fps if isinstance(fps, list) else () if fps is None else (fps,):
+        if not (math.isfinite(v) and v > 0):
+            raise ApiError(422, f"fps must be a finite number > 0 frames per second; got {v!r}",
+                           "fps")  # fmt: skip
+        if v < 1.0 / sys.float_info.max:
+            raise ApiError(422, f"fps {v!r} is too small: a frame would last forever", "fps")
+
+
 def motion_answer(req: MotionRequest) -> dict[str, Any]:
     """The JSON answer for a request (see the module docstring)."""
     n = _lengths(req)
+    _check_fps(req.fps)
     m = motion.compute(
         req.dx,
         req.dy,
@@ -240,7 +252,7 @@ router = APIRouter(prefix="/api/v1", tags=["calculator"])
     summary="Velocity, speed and direction of displacements",
     responses={
         200: {"description": "One object for numbers; columns (lists) for lists."},
-        422: {"description": "Bad input; `field` names it."},
+        **error_responses(400, 413, 422),
     },
 )
 async def post_motion(req: MotionRequest) -> JSONResponse:

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+from .errors import web_message
 from .store import (
     INTERRUPTED,
     STATES,
@@ -34,12 +35,15 @@ from .store import (
     JobResult,
     JobStore,
     StoreLocked,
+    UnreadableJob,
     Upload,
     default_data_dir,
+    interrupted,
 )
 from .store import UPLOAD_KEEP_S as UPLOAD_KEEP_S  # importable here, as before
 
 __all__ = [
+    "INTERRUPTED",
     "STATES",
     "TERMINAL",
     "Job",
@@ -50,6 +54,7 @@ __all__ = [
     "QueueFull",
     "Runner",
     "StoreLocked",
+    "UnreadableJob",
     "Upload",
     "default_data_dir",
 ]
@@ -106,6 +111,7 @@ class _Live:
     progress: float = 0.0
     message: str = ""
     saved: float = 0.0
+    timed_out: bool = False
 
 
 class JobManager:
@@ -123,6 +129,10 @@ class JobManager:
     keep_s : float
         Finished jobs (with results and uploads) are deleted this long after
         they finished; checked at start and every ``cleanup_every_s`` seconds.
+    timeout_s : float or None
+        A running job is cancelled (and fails, saying so) after this many seconds.
+        Like a cancel, it takes effect at the runner's next check (the video
+        runner checks between pairs: one pair's time is the worst case).
     """
 
     def __init__(
@@ -134,9 +144,13 @@ class JobManager:
         max_waiting: int = 16,
         keep_s: float = 7 * 86400.0,
         cleanup_every_s: float = 600.0,
+        timeout_s: float | None = None,
     ) -> None:
         if workers < 1:
             raise ValueError(f"workers must be ≥ 1; got {workers}")
+        if timeout_s is not None and not (math.isfinite(timeout_s) and timeout_s > 0):
+            raise ValueError(f"timeout_s must be > 0 seconds; got {timeout_s}")
+        self.timeout_s = timeout_s
         self.store = store
         self.runner = runner
         self.workers = workers
@@ -163,12 +177,25 @@ class JobManager:
         t.start()
         self._threads.append(t)
 
-    def shutdown(self, timeout: float = 10.0) -> None:
-        """Stop the workers; running jobs are cancelled and marked failed (queued ones wait)."""
+    @property
+    def stopping(self) -> bool:
+        """True once :meth:`stop_soon` or :meth:`shutdown` was called (event streams end)."""
+        return self._stop.is_set()
+
+    def stop_soon(self) -> None:
+        """Begin shutting down: take no more work, cancel the running jobs.
+
+        Running jobs end at their runner's next check and are marked failed with
+        a way to run them again (:meth:`rerun`); queued ones wait for the next start.
+        """
         self._stop.set()
         with self._lock:
             for live in self._live.values():
                 live.cancel.set()
+
+    def shutdown(self, timeout: float = 4.0) -> None:
+        """Stop the workers; running jobs are cancelled and marked failed (queued ones wait)."""
+        self.stop_soon()
         for _ in range(self.workers):
             self._queue.put(None)
         deadline = time.monotonic() + timeout
@@ -209,8 +236,24 @@ class JobManager:
         self._enqueue(job.id)
         return job
 
+    def rerun(self, job_id: str) -> Job:
+        """Queue a new job on a finished job's file, with its options.
+
+        KeyError when there is no such job; ValueError when it is not finished or
+        its file is gone; :class:`QueueFull`.
+        """
+        job = self.store.get(job_id)
+        if job is None:
+            raise KeyError(job_id)
+        if not job.done:
+            raise ValueError(f"job {job_id} is {job.state}; only a finished job runs again")
+        path = self.store.upload_path(job)
+        if not job.upload or not path.is_file():
+            raise ValueError(f"job {job_id}'s file is no longer stored; upload it again")
+        return self.submit(path, filename=job.filename, options=job.options)
+
     def get(self, job_id: str) -> Job | None:
-        """The job with its live progress."""
+        """The job with its live progress (:class:`UnreadableJob` for a bad row)."""
         job = self.store.get(job_id)
         with self._lock:
             live = self._live.get(job_id)
@@ -251,9 +294,13 @@ class JobManager:
                     self._live.pop(job_id, None)
 
     def _run(self, job_id: str) -> None:
-        job = self.store.get(job_id)
         with self._lock:
             live = self._live[job_id]
+        try:
+            job = self.store.get(job_id)
+        except UnreadableJob as exc:
+            self._finish(job_id, "failed", error=str(exc)[:1000])
+            return
         if job is None or job.state != "queued":
             return
         if live.cancel.is_set():
@@ -277,6 +324,16 @@ class JobManager:
         path = self.store.upload_path(job)
         outdir = self.store.files_dir(job_id)
         outdir.mkdir(exist_ok=True)
+        timer = None
+        if self.timeout_s is not None:
+
+            def expire() -> None:
+                live.timed_out = True
+                live.cancel.set()
+
+            timer = threading.Timer(self.timeout_s, expire)
+            timer.daemon = True
+            timer.start()
         try:
             value = self.runner(
                 path,
@@ -290,8 +347,12 @@ class JobManager:
                 raise JobCancelled(job_id)
             result = JobResult.of(value)
         except JobCancelled:
-            if self._stop.is_set():
-                self._finish(job_id, "failed", error=INTERRUPTED, message="")
+            if live.timed_out:
+                why = f"the job took longer than this server's limit of {self.timeout_s:g} s"
+                self._finish(job_id, "failed", error=why, progress=live.progress)
+            elif self._stop.is_set():
+                why = interrupted(path.is_file())
+                self._finish(job_id, "failed", error=why, message="", progress=live.progress)
             else:
                 self._finish(job_id, "cancelled", message="cancelled", progress=live.progress)
             return
@@ -300,6 +361,9 @@ class JobManager:
             reason = _reason(exc).replace(str(path), job.filename or "the upload")
             self._finish(job_id, "failed", error=reason, progress=live.progress)
             return
+        finally:
+            if timer is not None:
+                timer.cancel()
         try:
             self.store.save_result(
                 job_id, result, state="succeeded", finished=time.time(), progress=1.0,
@@ -314,7 +378,7 @@ class JobManager:
 
 
 def _reason(exc: BaseException) -> str:
-    text = str(exc).strip()
+    text = web_message(str(exc).strip())
     if isinstance(exc, ValueError | RuntimeError | OSError) and text:
         return text[:1000]
     return f"{type(exc).__name__}: {text}"[:1000]

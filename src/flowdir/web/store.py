@@ -33,6 +33,7 @@ from typing import Any
 
 __all__ = [
     "INTERRUPTED",
+    "INTERRUPTED_GONE",
     "STATES",
     "TERMINAL",
     "UPLOAD_KEEP_S",
@@ -40,19 +41,42 @@ __all__ = [
     "JobResult",
     "JobStore",
     "StoreLocked",
+    "UnreadableJob",
     "Upload",
     "default_data_dir",
+    "dumps",
+    "interrupted",
 ]
 
 STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 TERMINAL = frozenset({"succeeded", "failed", "cancelled"})
 
-INTERRUPTED = "the server stopped while this job was running; upload the file again"
+#: Why a job the server stopped failed, while its file is still stored ({id}: the job's).
+INTERRUPTED = (
+    "the server stopped while this job was running; POST /api/v1/jobs/{id}/rerun runs it again"
+)
+#: The same, once its file is gone too.
+INTERRUPTED_GONE = "the server stopped while this job was running; upload the file again"
+
+
+def interrupted(file_kept: bool) -> str:
+    """Why a job the server stopped failed, and what to do about it."""
+    return INTERRUPTED if file_kept else INTERRUPTED_GONE
+
+
 UPLOAD_KEEP_S = 86400.0  # a stored upload is forgotten this long after its last use
 
 
 class StoreLocked(RuntimeError):
     """Another process owns this data directory."""
+
+
+class UnreadableJob(ValueError):
+    """A stored job row that cannot be read back (e.g. options that are not JSON)."""
+
+    def __init__(self, job_id: str, reason: str) -> None:
+        super().__init__(f"job {job_id} is stored but cannot be read: {reason}")
+        self.job_id, self.reason = job_id, reason
 
 
 def default_data_dir() -> Path:
@@ -94,7 +118,7 @@ class Job:
             "message": self.message,
             "error": self.error,
             "filename": self.filename,
-            "options": self.options,
+            "options": _finite(self.options),
             "created": _iso(self.created),
             "started": _iso(self.started),
             "finished": _iso(self.finished),
@@ -209,6 +233,7 @@ class JobStore:
         self._db.execute("PRAGMA foreign_keys=ON")
         self._db.executescript(_SCHEMA)
         self._mark_interrupted()
+        self._remove_leftovers()
 
     def close(self) -> None:
         with self._lock:
@@ -227,11 +252,27 @@ class JobStore:
             self._db.execute("COMMIT")
 
     def _mark_interrupted(self) -> None:
+        """Jobs left running by the last process fail, with a way to run them again."""
+        with self._lock:
+            rows = self._db.execute("SELECT id, upload FROM jobs WHERE state='running'").fetchall()
+        now = time.time()
         with self._tx() as db:
-            db.execute(
-                "UPDATE jobs SET state='failed', error=?, finished=? WHERE state='running'",
-                (INTERRUPTED, time.time()),
-            )
+            for job_id, upload in rows:
+                kept = bool(upload) and (self.uploads / upload).is_file()
+                db.execute(
+                    "UPDATE jobs SET state='failed', error=?, finished=? WHERE id=?",
+                    (interrupted(kept), now, job_id),
+                )
+
+    def _remove_leftovers(self) -> None:
+        """Half-written files of the last process: uploads being saved, videos being encoded."""
+        for path in self.uploads.glob("*.part"):
+            path.unlink(missing_ok=True)
+        for folder in self.files.iterdir():
+            if folder.is_dir():
+                for path in folder.iterdir():  # .annotated.<pid>.tmp.mp4, .color.png.part
+                    if path.name.endswith((".part", ".tmp.mp4")) and path.is_file():
+                        path.unlink(missing_ok=True)
 
     # -- jobs --
 
@@ -278,26 +319,55 @@ class JobStore:
 
     @staticmethod
     def _job(row: tuple) -> Job:
+        """A row as a Job; :class:`UnreadableJob` when it does not make one."""
         values = dict(zip(_COLUMNS, row, strict=True))
-        values["options"] = json.loads(values["options"])
-        return Job(**values)
+        try:
+            values["options"] = _finite(json.loads(values["options"]))
+            if not isinstance(values["options"], dict):
+                raise ValueError("its options are not a JSON object")
+            for name in ("created", "started", "finished", "progress"):
+                v = values[name]
+                if v is not None and not (isinstance(v, int | float) and math.isfinite(v)):
+                    raise ValueError(f"its {name} is {v!r}, not a finite number")
+            for name in ("id", "state", "filename", "upload", "message"):
+                if not isinstance(values[name], str):
+                    raise ValueError(f"its {name} is {values[name]!r}, not text")
+            if values["state"] not in STATES:
+                raise ValueError(f"its state is {values['state']!r}")
+            return Job(**values)
+        except (ValueError, TypeError) as exc:
+            raise UnreadableJob(str(values["id"]), str(exc)[:300]) from None
 
     def get(self, job_id: str) -> Job | None:
+        """The job, None when there is none; :class:`UnreadableJob` when its row is bad."""
         with self._lock:
             row = self._db.execute(
                 f"SELECT {', '.join(_COLUMNS)} FROM jobs WHERE id=?", (job_id,)
             ).fetchone()
         return None if row is None else self._job(row)
 
-    def jobs(self, state: str | None = None) -> list[Job]:
-        """All jobs (or those in ``state``), oldest first."""
+    def jobs(
+        self, state: str | None = None, *, unreadable: list[UnreadableJob] | None = None
+    ) -> list[Job]:
+        """All jobs (or those in ``state``), oldest first.
+
+        Rows that cannot be read are left out (and appended to ``unreadable``): one
+        bad row must not hide the others.
+        """
         sql = f"SELECT {', '.join(_COLUMNS)} FROM jobs"
         args: tuple = ()
         if state is not None:
             sql, args = sql + " WHERE state=?", (state,)
         with self._lock:
             rows = self._db.execute(sql + " ORDER BY created", args).fetchall()
-        return [self._job(r) for r in rows]
+        out = []
+        for r in rows:
+            try:
+                out.append(self._job(r))
+            except UnreadableJob as exc:
+                if unreadable is not None:
+                    unreadable.append(exc)
+        return out
 
     def update(self, job_id: str, **values: Any) -> None:
         unknown = set(values) - set(_COLUMNS[1:])
@@ -370,19 +440,28 @@ class JobStore:
             row = self._db.execute(
                 "SELECT summary, rows, events FROM results WHERE id=?", (job_id,)
             ).fetchone()
-        return None if row is None else JobResult(*(json.loads(v) for v in row))
+        if row is None:
+            return None
+        try:  # a bad row (written by hand, or by an old version) reads as none
+            return JobResult(*(_finite(json.loads(v)) for v in row))
+        except (ValueError, TypeError):
+            return None
 
     # -- removal --
 
     def delete(self, job_id: str) -> bool:
-        """Remove a job, its result and its upload. False when there was no such job."""
-        job = self.get(job_id)
-        if job is None:
+        """Remove a job, its result and its upload. False when there was no such job.
+
+        An unreadable row (:class:`UnreadableJob`) can be deleted too.
+        """
+        with self._lock:
+            row = self._db.execute("SELECT upload FROM jobs WHERE id=?", (job_id,)).fetchone()
+        if row is None:
             return False
         with self._tx() as db:
             db.execute("DELETE FROM jobs WHERE id=?", (job_id,))
-        if job.upload:
-            self._unlink_unused(job.upload)
+        if isinstance(row[0], str) and row[0] and "/" not in row[0]:
+            self._unlink_unused(row[0])
         shutil.rmtree(self.files_dir(job_id), ignore_errors=True)
         return True
 
@@ -426,6 +505,11 @@ class JobStore:
             if path.name not in ids and path.stat().st_mtime < cutoff:
                 shutil.rmtree(path, ignore_errors=True)
         return old
+
+
+def dumps(value: Any) -> str:
+    """Strict JSON of ``value`` (NaN and ±inf become null): for answers and events."""
+    return _json(value)
 
 
 def _json(value: Any) -> str:

@@ -33,6 +33,7 @@ __all__ = [
     "gone",
     "manager",
     "probe",
+    "sample_info",
     "sample_path",
     "sample_truth",
     "save_upload",
@@ -55,6 +56,12 @@ def sample_path() -> Path:
 def sample_truth() -> dict[str, Any]:
     """How the sample clip's disc really moves (sample.json, written with the clip)."""
     return json.loads(sample_path().with_suffix(".json").read_text())
+
+
+@functools.cache
+def sample_info() -> dict[str, Any]:
+    """What the sample clip holds (:func:`probe`'s answer), read once."""
+    return probe(sample_path())
 
 
 def probe(path: Path, filename: str = "") -> dict[str, Any]:
