@@ -197,9 +197,23 @@ def test_track_against_expected_direction():
     tr = Tracker(min_hits=2)
     for k in range(30):  # 1.2 s moving left at 100 px/s
         tr.update([obj(200 - 4 * k, -100.0)], t=k * 0.04)
-    assert [t.id for t in tr.against(center=0, tolerance=45, alert_after=1.0)] == [1]
-    assert tr.against(center=0, tolerance=45, alert_after=2.0) == []
-    assert tr.against(center=180, tolerance=45, alert_after=0.5) == []
+    # the pipeline judges each confirmed track with the alert state machine of
+    # flowdir.video.temporal over its per-pair flow directions (objects do not import video)
+    from flowdir.video.temporal import AlertTracker, Expectation
+
+    def against(center, tolerance, alert_after):
+        out = []
+        for t in tr.live:
+            alert = AlertTracker(Expectation(center, tolerance, min_duration=alert_after))
+            on = False
+            for r in t.history:
+                on = alert.update(r["t"], r["direction"], r["speed"])
+            out += [t.id] if on and t.confirmed else []
+        return out
+
+    assert against(0, 45, 1.0) == [1]
+    assert against(0, 45, 2.0) == []
+    assert against(180, 45, 0.5) == []
     t = tr.tracks[0]
     assert abs(t.trajectory_direction) == pytest.approx(180.0, abs=1e-6)
     assert t.flow_direction == pytest.approx(180.0)

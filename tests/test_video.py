@@ -97,7 +97,8 @@ def test_step_and_max_frames(clip):
 
 def test_scale_halves_displacements_not_speed_units(clip):
     r = next(track(clip, method="fast", scale=0.5))
-    assert r.stats.speed_median == pytest.approx(math.hypot(2, 1) * 25 / 2, rel=0.05)
+    # issue 15: speeds stay in the source's pixels whatever the processing scale
+    assert r.stats.speed_median == pytest.approx(math.hypot(2, 1) * 25, rel=0.05)
 
 
 def reversing_clip(path, fps=30.0, seconds=(1.0, 1.0, 1.0), speed=3.0):

@@ -299,6 +299,13 @@ class LineCounter:
             out[ln.name] = (a, b)
         return out
 
+    def add_flux_values(self, values: dict[str, tuple[float, float]], dt: float) -> None:
+        """Add one pair's flux (px²/s per line and heading, from :meth:`CountingLine.flux`,
+        computed elsewhere, e.g. in a worker thread) over ``dt`` seconds to the totals."""
+        for name, (a, b) in values.items():
+            self.flux_area[name][0] += a * dt
+            self.flux_area[name][1] += b * dt
+
     def counts(self, name: str) -> tuple[int, int]:
         """Crossings of line ``name`` towards heading 0 and heading 1."""
         c = [x for x in self.crossings if x.line == name]

@@ -135,6 +135,7 @@ def moving_cells(
     mask: NDArray[np.bool_] | None = None,
     step: int = 4,
     floor: float | None = None,
+    mask_step: int = 1,
 ) -> NDArray[np.bool_]:
     """Which cells move, on the coarse grid of :func:`coarse_flow`.
 
@@ -148,6 +149,10 @@ def moving_cells(
         least half of its pixels do.
     step : int
         Grid step (to bring a source-resolution ``mask`` down).
+    mask_step : int
+        The grid step of ``mask`` itself (px of the source per mask cell): 1 for a
+        full-resolution mask, 2 for :class:`flowdir.moving.MotionEvidence`'s half
+        resolution grid. It must divide ``step``.
     floor : float, optional
         Without ``mask``: a cell moves when its displacement exceeds ``floor`` px per
         pair. The default is the stand-in ``max(0.5 px, noise floor)`` with the
@@ -160,6 +165,10 @@ def moving_cells(
     hs, ws = dx.shape
     if mask is not None:
         m = np.asarray(mask, dtype=bool)
+        if mask_step != 1 and m.shape != (hs, ws):
+            if step % mask_step:
+                raise FlowdirError(f"mask_step {mask_step} must divide step {step}")
+            step //= mask_step
         if m.shape != (hs, ws):
             if m.shape[0] // step != hs or m.shape[1] // step != ws:
                 raise FlowdirError(
@@ -177,6 +186,7 @@ def segment(
     flow: FlowField,
     *,
     mask: NDArray[np.bool_] | None = None,
+    mask_step: int = 1,
     step: int = 4,
     floor: float | None = None,
     min_area: float = 150.0,
@@ -185,6 +195,7 @@ def segment(
     camera: CameraMotion | None = None,
     frames: tuple[Any, Any] | None = None,
     reference: str = "right-ccw",
+    max_share: float = 1.0,
 ) -> list[MovingObject]:
     """Moving objects of one pair: connected moving regions, split where directions disagree.
 
@@ -196,6 +207,9 @@ def segment(
     mask : ndarray of bool, optional
         Moving pixels (source or grid resolution); see :func:`moving_cells`.
         Without it, ``|flow| > floor`` stands in.
+    mask_step : int
+        Source pixels per cell of ``mask`` (1: full resolution; 2 for
+        :class:`flowdir.moving.MotionEvidence`); see :func:`moving_cells`.
     step : int
         Grid step in source pixels (4: work at 1/4 resolution).
     floor : float, optional
@@ -220,6 +234,9 @@ def segment(
         of small objects (−30 % speed at 320×240); this brings it to ~1 % (CRF 23).
     reference : str
         Direction reference, e.g. ``"right-ccw"`` (0° right, counter-clockwise on screen).
+    max_share : float
+        Drop a region covering more than this share of the frame: the scene moving
+        as a whole (a camera pan, a shaking camera) is no object. 1: keep all.
 
     Returns
     -------
@@ -238,7 +255,7 @@ def segment(
     dx, dy = coarse_flow(flow, step=step, camera=camera)
     if mask is None and floor is None:
         floor = _default_floor(dx, dy)
-    moving = moving_cells(dx, dy, mask=mask, step=step, floor=floor)
+    moving = moving_cells(dx, dy, mask=mask, step=step, floor=floor, mask_step=mask_step)
     # An object must itself move: its mean displacement above the floor (0.5 px with a mask).
     least = max(min_speed * dt, floor if mask is None else 0.5)
     # Closing bridges one-cell holes for connectivity only; the statistics use moving cells.
@@ -248,8 +265,9 @@ def segment(
     grays = None if frames is None else (_gray(frames[0]), _gray(frames[1]))
     out: list[MovingObject] = []
     pieces: list[tuple[NDArray[np.bool_], tuple[int, int]]] = []
+    max_cells = max_share * moving.size
     for k in range(1, n):
-        if stats[k, cv2.CC_STAT_AREA] < min_cells:
+        if stats[k, cv2.CC_STAT_AREA] < min_cells or stats[k, cv2.CC_STAT_AREA] > max_cells:
             continue
         x, y, w, h = (int(stats[k, i]) for i in range(4))
         sub = (labels[y : y + h, x : x + w] == k) & moving[y : y + h, x : x + w]

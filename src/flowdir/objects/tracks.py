@@ -55,10 +55,17 @@ class Track:
         (deg, reference), ``speed`` (px/s), ``area`` (px²).
     trail : deque of (x, y)
         The last ``trail`` filtered centroids, px, for drawing.
+    last : MovingObject
+        The latest matched detection (its box, area, velocity and spreads).
+
+    Whether a track moves against an expected direction is judged by the video
+    pipeline (:mod:`flowdir.video.temporal`'s alert state machine, one per track):
+    objects know nothing of expectations, so that video may import objects.
     """
 
     def __init__(self, obj: MovingObject, t: float, trail: int, reference: str) -> None:
         self.id = 0
+        self.last = obj
         self.hits = 1
         self.misses = 0
         self.first_t = self.last_t = t
@@ -103,6 +110,7 @@ class Track:
         self._record(obj, t)
 
     def _record(self, obj: MovingObject, t: float) -> None:
+        self.last = obj
         self.history.append(
             {
                 "t": t,
@@ -192,27 +200,6 @@ class Track:
             return math.nan
         a, b = self.history[0], self.history[-1]
         return float(motion.direction(b["x"] - a["x"], b["y"] - a["y"], reference=self.reference))
-
-    def against(
-        self, *, center: float, tolerance: float, alert_after: float, hysteresis: float = 5.0
-    ) -> bool:
-        """Whether the track is now moving against ``center ± tolerance`` (deg, reference)
-        and has been for at least ``alert_after`` seconds.
-
-        Replays the track's per-pair flow directions through the run alert state
-        machine (:class:`flowdir.video.temporal.AlertTracker`, same hysteresis).
-        """
-        from ..video.temporal import AlertTracker, Expectation
-
-        alert = AlertTracker(
-            Expectation(center, tolerance, min_duration=alert_after, hysteresis=hysteresis),
-            scope=f"track {self.id}",
-            reference=self.reference,
-        )
-        on = False
-        for r in self.history:
-            on = alert.update(r["t"], r["direction"], r["speed"])
-        return on
 
     def to_dict(self) -> dict[str, Any]:
         def num(v: float) -> float | None:
@@ -334,20 +321,6 @@ class Tracker:
         self.finished.extend(t for t in self.live if t.confirmed)
         self.live = []
         return self.tracks
-
-    def against(
-        self, *, center: float, tolerance: float, alert_after: float, hysteresis: float = 5.0
-    ) -> list[Track]:
-        """Live confirmed tracks that have moved against ``center ± tolerance`` (deg,
-        reference) for at least ``alert_after`` seconds (see :meth:`Track.against`)."""
-        return [
-            tr
-            for tr in self.live
-            if tr.confirmed
-            and tr.against(
-                center=center, tolerance=tolerance, alert_after=alert_after, hysteresis=hysteresis
-            )
-        ]
 
     def _assign(
         self, tracks: list[Track], objs: list[MovingObject], dt: float

@@ -8,8 +8,10 @@ frame is decoded. :meth:`AnalysisOptions.parse` reads the text forms that CLI fl
 web JSON options and batch manifest cells share; :meth:`AnalysisOptions.to_dict`
 writes them back (JSON-ready), so that ``parse(o.to_dict()) == o``.
 
-Units: seconds for times, degrees (in ``reference``) for directions, pixels of the
-analysed frames (after ``scale``) for regions and ``noise_floor``.
+Units: seconds for times, degrees (in ``reference``) for directions, and pixels of
+the *source* (the decoded frame before ``scale``) for every position, size and speed:
+regions, lines, ``noise_floor``, ``min_area`` (px²), ``min_speed`` (px/s), whatever
+``scale`` the frames are processed at (the pipeline converts).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from typing import Any
 from .. import motion
 from ..field import Region
 from ..motion import FlowdirError
+from ..objects.lines import CountingLine
 from .temporal import Expectation, parse_expect
 
 __all__ = ["AnalysisOptions", "OptionError"]
@@ -109,7 +112,9 @@ class AnalysisOptions:
     step : int ≥ 1
         Pairs are ``step`` frames apart.
     scale : float, 0 < scale ≤ 4, optional
-        Resize frames by this factor on decoding.
+        Resize frames by this factor on decoding (to save time). Every position,
+        size and speed stays in the source's pixels (regions, lines, boxes,
+        ``noise_floor``, ``min_area``, ``min_speed``, ``m_per_px``, the rows' speeds).
     max_frames : int ≥ 2, optional
         Stop after this many kept frames.
 
@@ -126,7 +131,8 @@ class AnalysisOptions:
     compensate : bool
         Judge ``expect`` on the object motion (camera motion removed).
     noise_floor : float ≥ 0, optional
-        Still below this displacement, px; default chosen per pair from the flow.
+        Still below this displacement, px per pair (source pixels); default chosen
+        per pair from the flow.
     smooth : int ≥ 1
         Pairs in the causal circular moving mean of the direction (1 = off).
     stats_step : int ≥ 1, optional
@@ -134,12 +140,21 @@ class AnalysisOptions:
     workers : int ≥ 1, optional
         Pairs computed at once (default: one per core).
     regions : tuple of Region
-        Regions with statistics (and alerts) of their own, in pixels of the analysed
-        frames. An unnamed region is named by its label (``"rect 0,0,8,8"``), the
+        Regions with statistics (and alerts) of their own, in source pixels (they
+        must lie in the frame). An unnamed region is named by its label (``"rect 0,0,8,8"``), the
         scope name its rows had before; names are distinct, without ``=``, and
         ``"frame"`` is reserved for the whole frame.
     grid : (rows, cols), each 1 to 64, optional
         Statistics per grid cell too (scopes ``r0c0`` …).
+    objects : bool
+        Group moving pixels into objects and track them (default True): object rows,
+        line counts, per-object alerts and the summary's tracks need them.
+    min_area : float ≥ 0 (px², source pixels)
+        Least moving area: for a pair to count as moving (else it is *still*: no
+        direction, speed 0) and for an object. Default 100 (a 10 × 10 px patch).
+    min_speed : float ≥ 0 (px/s, source pixels)
+        Objects slower than this are dropped, and a scope's alert needs at least
+        this speed. Default 0: the frames' evidence of motion decides alone.
 
     What to report
     --------------
@@ -155,7 +170,13 @@ class AnalysisOptions:
         Degrees inside the tolerance needed to end an alert; default as for
         ``alert_after``, else 5°.
     m_per_px : float > 0, optional
-        Metres per pixel: adds m/s and km/h to rows and summary.
+        Metres per pixel (source pixels): adds m/s and km/h to rows and summary.
+    lines : tuple of CountingLine
+        Directional counting lines (source pixels, y down; each end in the frame):
+        tracks crossing each, per heading (the segment's two normals). Needs
+        ``objects`` for counts; the flux (moving area across, px²/s) needs none.
+    count_bin : float > 0 (s)
+        Width of the time bins of the line counts export; default 60 s.
 
     Raises
     ------
@@ -182,11 +203,16 @@ class AnalysisOptions:
     workers: int | None = None
     regions: tuple[Region, ...] = ()
     grid: tuple[int, int] | None = None
+    objects: bool = True
+    min_area: float = 100.0
+    min_speed: float = 0.0
     # what to report
     expect: Expectation | dict[str, Expectation] | None = None
     alert_after: float | None = None
     hysteresis: float | None = None
     m_per_px: float | None = None
+    lines: tuple[CountingLine, ...] = ()
+    count_bin: float = 60.0
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -244,6 +270,13 @@ class AnalysisOptions:
         if self.workers is not None:
             put("workers", _whole("workers", self.workers, low=1, what="pairs at once"))
         scopes = self._check_regions()
+        if not isinstance(self.objects, bool):
+            raise OptionError("objects", f"objects must be true or false; got {_got(self.objects)}")
+        for name, what in (("min_area", "px² of the source"), ("min_speed", "px/s of the source")):
+            v = _number(name, getattr(self, name), what=what)
+            if v < 0:
+                raise OptionError(name, f"{name} must be ≥ 0 {what}; got {v!r}")
+            put(name, v)
 
         # what to report
         self._check_expect(scopes)
@@ -252,6 +285,30 @@ class AnalysisOptions:
             if m <= 0:
                 raise OptionError("m_per_px", f"m_per_px must be > 0 metres per pixel; got {m!r}")
             put("m_per_px", m)
+        self._check_lines()
+        cb = _number("count_bin", self.count_bin, what="seconds")
+        if cb <= 0:
+            raise OptionError("count_bin", f"count_bin must be > 0 seconds; got {cb!r}")
+        put("count_bin", cb)
+
+    def _check_lines(self) -> None:
+        lines = self.lines
+        if isinstance(lines, CountingLine) or not isinstance(lines, list | tuple):
+            raise OptionError(
+                "line", f"lines must be a sequence of CountingLine; got {_got(lines)}"
+            )
+        for ln in lines:
+            if not isinstance(ln, CountingLine):
+                raise OptionError("line", f"lines must be CountingLine objects; got {_got(ln)}")
+            if "=" in ln.name or not ln.name.strip():
+                raise OptionError(
+                    "line", f"line names must be non-empty, without '='; got {ln.name!r}"
+                )
+        names = [ln.name for ln in lines]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise OptionError("line", f"lines need distinct names; twice: {', '.join(twice)}")
+        object.__setattr__(self, "lines", tuple(lines))
 
     def _check_method(self) -> None:
         from ..estimators import get_method
@@ -405,12 +462,12 @@ class AnalysisOptions:
     # --- text forms ----------------------------------------------------------------------
 
     #: The keys :meth:`parse` takes: the fields, ``roi`` (text) for ``regions``,
-    #: and ``calibrate``.
+    #: ``line`` (text) for ``lines``, and ``calibrate``.
     KEYS = (
         "fps", "start", "end", "step", "scale", "max_frames",
         "method", "params", "reference", "camera", "compensate", "noise_floor", "smooth",
-        "stats_step", "workers", "roi", "grid",
-        "expect", "alert_after", "hysteresis", "m_per_px", "calibrate",
+        "stats_step", "workers", "roi", "grid", "objects", "min_area", "min_speed",
+        "expect", "alert_after", "hysteresis", "m_per_px", "calibrate", "line", "count_bin",
     )  # fmt: skip
 
     @classmethod
@@ -426,7 +483,9 @@ class AnalysisOptions:
         * ``camera``: ``"none"`` is None;
         * ``calibrate``: ``"x1,y1,x2,y2,METRES"`` (two pixels that far apart) gives
           ``m_per_px``; not with ``m_per_px``;
-        * ``compensate``: true/false, also as text (``"true"``, ``"0"`` …).
+        * ``compensate``, ``objects``: true/false, also as text (``"true"``, ``"0"`` …);
+        * ``line``: ``"NAME=x1,y1,x2,y2"`` (source pixels, y down) or a list of them;
+          unnamed ones become ``line1``, ``line2`` … (by position).
 
         Examples
         --------
@@ -444,7 +503,10 @@ class AnalysisOptions:
             )
         raw = {k: v for k, v in mapping.items() if v is not None and v != ""}
         kw: dict[str, Any] = {}
-        for k in ("fps", "start", "end", "scale", "noise_floor", "alert_after", "hysteresis"):
+        for k in (
+            "fps", "start", "end", "scale", "noise_floor", "alert_after", "hysteresis",
+            "min_area", "min_speed", "count_bin",
+        ):  # fmt: skip
             if k in raw:
                 kw[k] = _text_number(k, raw[k])
         if "m_per_px" in raw:
@@ -459,8 +521,11 @@ class AnalysisOptions:
             kw["params"] = raw["params"]
         if "camera" in raw:
             kw["camera"] = None if raw["camera"] == "none" else raw["camera"]
-        if "compensate" in raw:
-            kw["compensate"] = _text_bool("compensate", raw["compensate"])
+        for k in ("compensate", "objects"):
+            if k in raw:
+                kw[k] = _text_bool(k, raw[k])
+        if "line" in raw:
+            kw["lines"] = _parse_lines(raw["line"])
         if "roi" in raw:
             kw["regions"] = _parse_rois(raw["roi"])
         if "grid" in raw:
@@ -498,6 +563,9 @@ class AnalysisOptions:
             "workers": self.workers,
             "roi": [_region_text(r) for r in self.regions],
             "grid": None if self.grid is None else f"{self.grid[0]}x{self.grid[1]}",
+            "objects": self.objects,
+            "min_area": self.min_area,
+            "min_speed": self.min_speed,
             "expect": None
             if e is None
             else _expect_text(e)
@@ -506,6 +574,8 @@ class AnalysisOptions:
             "alert_after": self.alert_after,
             "hysteresis": self.hysteresis,
             "m_per_px": self.m_per_px,
+            "line": [_line_text(ln) for ln in self.lines],
+            "count_bin": self.count_bin,
         }
 
 
@@ -567,6 +637,29 @@ def _parse_rois(roi: Any) -> tuple[Region, ...]:
     return tuple(out)
 
 
+def _line_text(ln: CountingLine) -> str:
+    return f"{ln.name}=" + ",".join(_plain(v) for v in (ln.x1, ln.y1, ln.x2, ln.y2))
+
+
+def _parse_lines(line: Any) -> tuple[CountingLine, ...]:
+    texts = [line] if isinstance(line, str | CountingLine) else line
+    if not isinstance(texts, list | tuple):
+        raise OptionError("line", f"line: give 'NAME=x1,y1,x2,y2' texts; got {_got(line)}")
+    out = []
+    for i, text in enumerate(texts):
+        if isinstance(text, CountingLine):
+            out.append(text)
+            continue
+        if not isinstance(text, str):
+            raise OptionError("line", f"line: give 'NAME=x1,y1,x2,y2' texts; got {_got(text)}")
+        named = text if "=" in text else f"line{i + 1}={text}"
+        try:
+            out.append(CountingLine.parse(named))
+        except FlowdirError as exc:
+            raise OptionError("line", str(exc)) from None
+    return tuple(out)
+
+
 def _parse_grid(grid: Any) -> Any:
     if not isinstance(grid, str):
         return grid
@@ -615,6 +708,19 @@ def resolve(options: AnalysisOptions | None, kwargs: dict[str, Any]) -> Analysis
     return out
 
 
+def check_line_in_frame(line: CountingLine, shape: tuple[float, float]) -> None:
+    """An :class:`OptionError` (``line``) unless both ends of ``line`` lie in a frame of
+    ``shape`` (H, W, source pixels; the last pixel's far edge included)."""
+    h, w = shape
+    xs, ys = (line.x1, line.x2), (line.y1, line.y2)
+    if min(xs) < 0 or min(ys) < 0 or max(xs) > w or max(ys) > h:
+        raise OptionError(
+            "line",
+            f"line {line.name} ({_line_text(line)}) reaches outside the {w:g}×{h:g} frame "
+            f"(x 0–{w:g}, y 0–{h:g}, source pixels)",
+        )
+
+
 def check_in_frame(region: Region, shape: tuple[int, int]) -> None:
     """An :class:`OptionError` (``roi``) unless ``region`` lies wholly in a frame of
     ``shape`` (H, W): a region cut by the frame's edge would measure less than asked."""
@@ -630,5 +736,5 @@ def check_in_frame(region: Region, shape: tuple[int, int]) -> None:
         raise OptionError(
             "roi",
             f"region {region.name or region.label} ({region.label}) reaches outside the "
-            f"{w}×{h} frame (x 0–{w}, y 0–{h}, in pixels of the analysed frames)",
+            f"{w}×{h} frame (x 0–{w}, y 0–{h}, source pixels)",
         )

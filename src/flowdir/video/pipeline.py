@@ -6,11 +6,25 @@ input (decoding in a thread ahead, ``workers`` pairs in flight at once).
 :func:`analyze_video` runs it over a whole source and writes the rows, events,
 annotated video and timeline; :func:`replay` recomputes smoothing and alerts from
 stored rows, so pieces of one video analysed apart stitch into one pass.
+
+Per pair, in a worker thread: the flow, the frames' evidence of motion
+(:func:`flowdir.moving.motion_mask`), the statistics, the moving objects
+(:func:`flowdir.objects.segment`) and each counting line's flux. In pair order:
+the persistence gate (a pair whose kept moving area is under ``min_area`` is
+*still*: no direction, speed 0, no objects, no alerts), the tracks, the line
+crossings, the smoothing and the alerts (per scope, and per track against the
+frame's expectation).
+
+Frames may be processed resized (``scale``); every position, size and speed that
+comes in or goes out is in the source's pixels: regions, lines and ``noise_floor``
+are converted to the processed frames, flow statistics and objects back
+(displacements × 1/scale).
 """
 
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 import os
 import threading
@@ -21,12 +35,15 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import numpy as np
 
 from .._results import RowWriter, write_rows
-from ..field import FlowField, FlowStats, grid_regions
+from ..field import CameraMotion, FlowField, FlowStats, Region, grid_regions
 from ..motion import FlowdirError
+from ..objects.lines import CountingLine
+from ..objects.stage import COUNT_COLUMNS, OBJECT_COLUMNS, ObjectStage, to_source
 from .annotate import AnnotatedWriter
-from .options import AnalysisOptions, OptionError, check_in_frame, resolve
+from .options import AnalysisOptions, OptionError, check_in_frame, check_line_in_frame, resolve
 from .results import (
     EVENT_COLUMNS,
     ROW_COLUMNS,
@@ -39,7 +56,15 @@ from .results import (
 from .sources import Frame, StreamProblem, _Prefetch, _Source, open_source
 from .temporal import AlertTracker, Expectation, Temporal, _expectations
 
-__all__ = ["STATS_SAMPLES", "ProgressFn", "analyze_video", "replay", "track"]
+__all__ = [
+    "COUNT_COLUMNS",
+    "OBJECT_COLUMNS",
+    "STATS_SAMPLES",
+    "ProgressFn",
+    "analyze_video",
+    "replay",
+    "track",
+]
 
 #: Statistics are taken on a regular subsample of about this many pixels (the flow
 #: itself stays full size): medians and circular means of 25 000 samples are as
@@ -59,6 +84,96 @@ def _scope_values(s: FlowStats) -> tuple[float, float, float, float | None, floa
         None if o is None else o.dominant_direction,
         None if o is None else o.speed_median,
     )
+
+
+def _scaled_region(r: Region, s: float) -> Region:
+    """A region in source pixels on frames resized by ``s``."""
+    if s == 1:
+        return r
+    if r.rect is not None:
+        x, y, w, h = r.rect
+        x0, y0 = round(x * s), round(y * s)
+        rect = (x0, y0, max(1, round((x + w) * s) - x0), max(1, round((y + h) * s) - y0))
+        return Region(r.name, rect, None)
+    return Region(r.name, None, tuple((px * s, py * s) for px, py in r.polygon or ()))
+
+
+def _camera_to_source(c: CameraMotion | None, k: float) -> CameraMotion | None:
+    """A camera motion fitted on frames resized by 1/``k``, in source pixels: the
+    linear part stays, translations and speeds × ``k`` (M_src = S⁻¹ M S)."""
+    if c is None or k == 1:
+        return c
+    m = [list(row) for row in c.matrix]
+    m[0][2] *= k
+    m[1][2] *= k
+    m[2][0] /= k
+    m[2][1] /= k
+    return dataclasses.replace(c, matrix=m, dx=c.dx * k, dy=c.dy * k, speed=c.speed * k)
+
+
+def _stats_to_source(s: FlowStats, k: float) -> FlowStats:
+    """Statistics of a flow in processed pixels as source pixels (``k`` = 1/scale)."""
+    if k == 1:
+        return s
+    px = {
+        f: getattr(s, f) * k
+        for f in ("speed_median", "speed_mean", "speed_p10", "speed_p90", "mean_dx", "mean_dy")
+    }
+    px["noise_floor"] = s.noise_floor * k
+    if hasattr(s, "moving_area"):  # px² of the analysed frame
+        px["moving_area"] = s.moving_area * k * k
+    return dataclasses.replace(
+        s,
+        **px,
+        camera=_camera_to_source(s.camera, k),
+        objects=None if s.objects is None else _stats_to_source(s.objects, k),
+    )
+
+
+def _still(s: FlowStats) -> FlowStats:
+    """The "nothing moves" version of ``s``: no direction, speed 0 (a still pair)."""
+    nan = math.nan
+    z = dict(speed_median=0.0, speed_mean=0.0, speed_p10=0.0, speed_p90=0.0)
+    return dataclasses.replace(
+        s,
+        dominant_direction=nan,
+        coherence=nan,
+        spread=nan,
+        mean_dx=0.0,
+        mean_dy=0.0,
+        moving_fraction=0.0,
+        objects=None if s.objects is None else _still(s.objects),
+        **z,
+    )
+
+
+def _object_cells(evidence: Any, flow: FlowField, threshold: float = 2.0) -> Any:
+    """Cells objects are made of (on the evidence grid): the confirmed moving cells, and
+    the cells that changed beyond the noise where the flow moves half a pixel or more.
+
+    A fast small object's dense flow is often too short (``fast`` smooths it) to
+    *explain* the change, so the evidence mask misses it; that the frames changed there
+    and the flow moves is enough for the segmentation, whose Lucas–Kanade refinement
+    then measures the true velocity. The pair's still/moving verdict stays with the
+    evidence mask alone.
+    """
+    from ..moving import MIN_NOISE
+
+    st = evidence.step
+    null = evidence.null_residual
+    h, w = null.shape
+    fx, fy = flow.dx[::st, ::st][:h, :w], flow.dy[::st, ::st][:h, :w]
+    changed = null > np.float32(threshold * max(float(evidence.noise), MIN_NOISE))
+    return evidence.mask | (changed & (fx * fx + fy * fy > 0.25))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Cells:
+    """What :class:`~flowdir.moving.Persistence` reads of one pair's moving cells."""
+
+    mask: Any
+    step: int
+    noise: float
 
 
 def replay(
@@ -119,6 +234,8 @@ def track(
     color: bool = False,
     problems: list[StreamProblem] | None = None,
     alert_trackers: dict[str, AlertTracker] | None = None,
+    stage: ObjectStage | None = None,
+    object_alerts: dict[int, AlertTracker] | None = None,
     **kwargs: Any,
 ) -> Iterator[PairResult]:
     """Direction and speed for each pair of consecutive frames of a video, streaming.
@@ -145,6 +262,15 @@ def track(
         results up to there have been yielded. Without it the problem is raised.
     alert_trackers : dict, optional
         Receives the :class:`AlertTracker` of each scope, to read events after.
+    stage : ObjectStage, optional
+        The tracks, line counts and flux, to read after (one is made otherwise).
+    object_alerts : dict, optional
+        Receives, by track id, the :class:`AlertTracker` of each confirmed track
+        judged against the frame's expectation (its events are per-object alerts).
+
+    Each result also has ``still`` (the pair counts as still: nothing moved enough),
+    ``objects`` (this pair's object rows, :data:`OBJECT_COLUMNS`, confirmed tracks
+    only) and ``tracks`` (the confirmed :class:`~flowdir.objects.Track` s matched).
 
     Yields
     ------
@@ -161,6 +287,8 @@ def track(
     noise_floor, smooth, stats_step, workers = o.noise_floor, o.smooth, o.stats_step, o.workers
     fps, start, end, step, scale, max_frames = o.fps, o.start, o.end, o.step, o.scale, o.max_frames
     from ..estimators import estimate
+    from ..moving import Persistence, motion_mask
+    from ..objects.segment import segment
 
     src = (
         source
@@ -177,7 +305,15 @@ def track(
         )
     )
     shape = (src.info.height, src.info.width)
-    regs = list(regions) + (grid_regions(shape, *grid) if grid else [])
+    # positions, sizes and speeds are in source pixels; the frames are resized by s
+    s = 1.0 if scale is None else float(scale)
+    k = 1.0 / s
+    src_shape = (round(shape[0] * k), round(shape[1] * k))
+    for r in regions:
+        check_in_frame(r, src_shape)  # a region (partly) outside the frame: an error now
+    for ln in o.lines:
+        check_line_in_frame(ln, src_shape)
+    regs = [_scaled_region(r, s) for r in regions] + (grid_regions(shape, *grid) if grid else [])
     names = [r.name or r.label for r in regs]
     if len(set(names)) != len(names) or "frame" in names:
         raise FlowdirError(
@@ -185,9 +321,14 @@ def track(
         )
     if stats_step is None:
         stats_step = max(1, math.ceil(math.sqrt(shape[0] * shape[1] / STATS_SAMPLES)))
-    for r in regs:
-        check_in_frame(r, shape)  # a region (partly) outside the frame: an error now
     named = dict(zip(names, regs, strict=True))
+    nf = None if noise_floor is None else noise_floor * s  # processed px
+    lines_px = [CountingLine(ln.name, ln.x1 * s, ln.y1 * s, ln.x2 * s, ln.y2 * s) for ln in o.lines]
+    if stage is None:
+        stage = ObjectStage(o.lines, reference=reference, count_bin=o.count_bin, tracking=o.objects)
+    gate = Persistence(min_area=o.min_area * s * s)  # evidence areas are processed px²
+    frame_expect = _expectations(expect, ["frame", *names]).get("frame")
+    per_track: dict[int, AlertTracker] = {} if object_alerts is None else object_alerts
     temporal = Temporal(
         _expectations(expect, ["frame", *names]),
         smooth=smooth,
@@ -199,26 +340,65 @@ def track(
 
     def analyse(flow: FlowField) -> tuple[FlowStats, dict[str, FlowStats]]:
         stats = flow.statistics(
-            reference=reference, noise_floor=noise_floor, camera=camera, sample=stats_step
+            reference=reference, noise_floor=nf, camera=camera, sample=stats_step
         )
         per_region = {
-            n: flow.statistics(
-                reference=reference, noise_floor=stats.noise_floor, region=r, sample=stats_step
+            n: _stats_to_source(
+                flow.statistics(
+                    reference=reference, noise_floor=stats.noise_floor, region=r, sample=stats_step
+                ),
+                k,
             )
             for n, r in named.items()
         }
-        return stats, per_region
+        return _stats_to_source(stats, k), per_region
 
-    def finish(job: tuple[Any, ...]) -> PairResult:
+    def judge(tr: Any, t: float) -> None:
+        """Feed a confirmed track's newest direction to its own alert state machine."""
+        if frame_expect is None:
+            return
+        alert = per_track.get(tr.id)
+        if alert is None:  # confirmed now: replay what it did while tentative
+            alert = per_track[tr.id] = AlertTracker(frame_expect, "frame", reference)
+            for r in tr.history:
+                alert.update(r["t"], r["direction"], r["speed"])
+        else:
+            r = tr.history[-1]
+            alert.update(r["t"], r["direction"], r["speed"])
+
+    moving_at: dict[int, bool] = {}  # the gate's verdict per pair index
+
+    def gate_at(index: int, evidence: Any) -> bool:
+        if index not in moving_at:
+            gate.update(evidence)
+            moving_at[index] = gate.moving
+            moving_at.pop(index - 2, None)
+        return moving_at[index]
+
+    def finish(job: tuple[Any, ...], nxt: tuple[Any, ...] | None) -> PairResult:
         index, prev, cur, fut = job
-        flow, (stats, per_region) = fut.result()
+        flow, (stats, per_region), evidence, objs, flux = fut.result()
+        # Persistence keeps motion that the pair before confirms; the next pair's
+        # verdict confirms this one too, so the first pair of a motion is not lost.
+        moving = gate_at(index, evidence)
+        if nxt is not None:
+            moving = gate_at(nxt[0], nxt[3].result()[2]) or moving
+        still = not moving
+        dt = cur.t - prev.t
+        if still:
+            stats = _still(stats)
+            per_region = {n: _still(st) for n, st in per_region.items()}
+            objs, flux = [], None
+        live, crossings = stage.update(objs, t=prev.t, dt=dt, flux=flux)
+        for tr in live:
+            judge(tr, prev.t)
         values = {"frame": _scope_values(stats)}
         values.update((n, _scope_values(st)) for n, st in per_region.items())
         smoothed, alerts = temporal.update(prev.t, values)
-        return PairResult(
+        p = PairResult(
             index,
             prev.t,
-            cur.t - prev.t,
+            dt,
             prev.index,
             stats,
             per_region,
@@ -227,6 +407,12 @@ def track(
             flow if keep_flow else None,
             (prev, cur) if keep_flow else None,
         )
+        p.still = still  # type: ignore[attr-defined]
+        p.tracks = live  # type: ignore[attr-defined]
+        p.objects = stage.rows(  # type: ignore[attr-defined]
+            live, crossings, t=prev.t, pair=index, frame=prev.index, speed_unit=stats.speed_unit
+        )
+        return p
 
     # Decoding runs in a thread a few frames ahead; `workers` pairs are in flight at
     # once, each computing its flow and statistics in a pool thread (OpenCV and numpy
@@ -234,9 +420,32 @@ def track(
     # whole pairs side by side use the cores better; results are taken in order.
     n_workers = max(1, int(workers if workers is not None else (os.cpu_count() or 1)))
 
-    def solve(prev: Frame, cur: Frame) -> tuple[FlowField, tuple[FlowStats, dict]]:
+    def solve(prev: Frame, cur: Frame) -> tuple[Any, ...]:
         flow = estimate(prev.gray, cur.gray, method=method, dt=cur.t - prev.t, **params)
-        return flow, analyse(flow)
+        # a fixed camera until the scene model says otherwise: whole-frame motion moves
+        evidence = motion_mask(prev.gray, cur.gray, flow, camera=None)
+        cells = _object_cells(evidence, flow)
+        objs: list[Any] = []
+        if o.objects and cells.any():
+            objs = [
+                to_source(ob, k)
+                for ob in segment(
+                    flow,
+                    mask=cells,
+                    mask_step=evidence.step,
+                    min_area=o.min_area * s * s,
+                    min_speed=o.min_speed * s,
+                    frames=(prev.gray, cur.gray),
+                    reference=reference,
+                    max_share=0.5,
+                )
+            ]
+        flux = None
+        if lines_px:
+            full = evidence.full_mask(flow.shape)
+            flux = {ln.name: tuple(v * k * k for v in ln.flux(flow, mask=full)) for ln in lines_px}
+        gated = _Cells(cells, evidence.step, evidence.noise)
+        return flow, analyse(flow), gated, objs, flux
 
     frames = _Prefetch(src)
     pool = ThreadPoolExecutor(n_workers, thread_name_prefix="flowdir-pair")
@@ -257,14 +466,17 @@ def track(
                 continue
             in_flight.append((pair, prev, cur, pool.submit(solve, prev, cur)))
             if len(in_flight) > n_workers:
-                yield finish(in_flight.popleft())
+                job = in_flight.popleft()
+                yield finish(job, in_flight[0] if in_flight else None)
             pair += 1
             prev = cur
         while in_flight:
-            yield finish(in_flight.popleft())
+            job = in_flight.popleft()
+            yield finish(job, in_flight[0] if in_flight else None)
     except StreamProblem as exc:
         while in_flight:
-            yield finish(in_flight.popleft())
+            job = in_flight.popleft()
+            yield finish(job, in_flight[0] if in_flight else None)
         if problems is None:
             raise
         problems.append(exc)
@@ -319,6 +531,8 @@ def analyze_video(
     events: str | Path | None = None,
     annotate: str | Path | None = None,
     plot: str | Path | None = None,
+    objects_out: str | Path | None = None,
+    counts_out: str | Path | None = None,
     keep_rows: bool = True,
     progress: ProgressFn | None = None,
     cancel: threading.Event | None = None,
@@ -341,6 +555,12 @@ def analyze_video(
         A video (``.mp4``) with arrows and a compass drawn on every pair's first frame.
     plot : path, optional
         A PNG timeline of direction and speed with alerts shaded.
+    objects_out : path, optional
+        One row per confirmed track's detection per pair (:data:`OBJECT_COLUMNS`,
+        source pixels, px/s) as ``.csv``, ``.jsonl`` or ``.parquet``; needs
+        ``objects`` on.
+    counts_out : path, optional
+        The lines' counts and flux per ``count_bin`` seconds (:data:`COUNT_COLUMNS`).
     keep_rows : bool
         Keep every row in memory for ``VideoResult.rows`` (off for very long inputs
         when only files are wanted; memory then stays bounded).
@@ -365,6 +585,10 @@ def analyze_video(
         A bad option (``.field`` names it), before anything is read.
     """
     o = resolve(options, kwargs)
+    if objects_out is not None and not o.objects:
+        raise OptionError("objects", "object rows need objects on (not with no objects)")
+    if counts_out is not None and not o.lines:
+        raise OptionError("line", "line counts need at least one counting line")
     if plot is not None:  # a picture format the suffix names, before the work
         from .. import viz
 
@@ -389,8 +613,13 @@ def analyze_video(
         "flowdir.reference": reference,
         "flowdir.source": src.info.name,
         "flowdir.method": str(o.method),
+        "flowdir.units": "source pixels (y down), px/s, px²",
     }
     writer = RowWriter(out, ROW_COLUMNS, metadata=meta) if out else None
+    obj_writer = RowWriter(objects_out, OBJECT_COLUMNS, metadata=meta) if objects_out else None
+    stage = ObjectStage(o.lines, reference=reference, count_bin=o.count_bin, tracking=o.objects)
+    object_alerts: dict[int, AlertTracker] = {}
+    still_s = moving_s = 0.0
     annot = None
     rows: list[dict[str, Any]] = []
     series: dict[str, list[float]] = {"t": [], "dt": [], "d": [], "s": [], "sm": []}
@@ -406,10 +635,18 @@ def analyze_video(
             keep_flow=annotate is not None,
             problems=problems,
             alert_trackers=trackers,
+            stage=stage,
+            object_alerts=object_alerts,
         ):
             prow = p.rows(m_per_px=m_per_px)
             if writer is not None:
                 writer.write(prow)
+            if obj_writer is not None and p.objects:  # type: ignore[attr-defined]
+                obj_writer.write(p.objects)  # type: ignore[attr-defined]
+            if p.still:  # type: ignore[attr-defined]
+                still_s += p.dt
+            else:
+                moving_s += p.dt
             if keep_rows:
                 rows.extend(prow)
             series["t"].append(p.t)
@@ -439,15 +676,24 @@ def analyze_video(
     finally:
         if writer is not None:
             writer.close()
+        if obj_writer is not None:
+            obj_writer.close()
         if annot is not None:
             annot.close()
     elapsed = time.perf_counter() - t_start
-    evs = sorted(
-        (e for tr in trackers.values() for e in tr.finish()), key=lambda e: (e.start, e.scope)
-    )
+    stage.finish()
+    tagged = [(e, None) for tr in trackers.values() for e in tr.finish()]
+    tagged += [(e, tid) for tid, tr in object_alerts.items() for e in tr.finish()]
+    tagged.sort(key=lambda x: (x[0].start, x[0].scope, x[1] or 0))
+    evs = [e for e, tid in tagged if tid is None]  # the frame's and regions' alerts
+    # the result's events are the frame's and regions' (replay() recomputes them from
+    # rows); the events file also has the per-object alerts, with their track_id
     ev_dicts = [e.to_dict() for e in evs]
     if events is not None:
-        write_rows(events, ev_dicts, columns=EVENT_COLUMNS)
+        cols = EVENT_COLUMNS if "track_id" in EVENT_COLUMNS else (*EVENT_COLUMNS, "track_id")
+        write_rows(events, [{**e.to_dict(), "track_id": tid} for e, tid in tagged], columns=cols)
+    if counts_out is not None:
+        write_rows(counts_out, stage.count_rows(), columns=COUNT_COLUMNS)
     summary = summarize(
         series["t"],
         series["dt"],
@@ -458,6 +704,17 @@ def analyze_video(
         events=[e for e in evs if e.scope == "frame"],
     )
     summary["alerts"] = len(evs)
+    summary["object_alerts"] = len(tagged) - len(evs)
+    summary.setdefault("still_s", still_s)
+    summary.setdefault("moving_s", moving_s)
+    summary.update(
+        {
+            "lines": stage.lines_summary(),
+            "flux": stage.flux_summary(),
+            "tracks": stage.tracks_summary() if o.objects else [],
+            "objects": {"on": o.objects, "rows": stage.rows_written},
+        }
+    )
     summary.update(
         {
             "source": src.info.name,
