@@ -20,9 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..field import Region
 from ..motion import FlowdirError
-from ..video import Expectation
+from ..video.options import FIELDS, AnalysisOptions, resolve
 from .inputs import find_inputs
 from .plan import Job, _plan
 from .store import SUMMARY_COLUMNS, _done, _existing, _metadata, _remove, _workdir, _write
@@ -75,29 +74,16 @@ class BatchResult:
 
 def run(
     inputs: Sequence[str | Path],
+    options: AnalysisOptions | None = None,
     *,
     out: str | Path,
     scheduler: str | Any | None = None,
     workers: int | None = None,
     chunk_seconds: float | None = None,
-    method: str = "fast",
-    reference: str = "right-ccw",
-    regions: Sequence[Region] = (),
-    grid: tuple[int, int] | None = None,
-    expect: Expectation | dict[str, Expectation] | None = None,
-    alert_after: float = 0.5,
-    hysteresis: float = 5.0,
-    camera: str | None = "affine",
-    compensate: bool = False,
-    smooth: int = 5,
-    step: int = 1,
-    scale: float | None = None,
-    fps: float | None = None,
-    m_per_px: float | None = None,
     progress: Callable[[Progress], None] | None = None,
     on_dashboard: Callable[[str], None] | None = None,
     on_notice: Callable[[str], None] | None = None,
-    **params: Any,
+    **kwargs: Any,
 ) -> BatchResult:
     """Analyse many videos on Dask into a Parquet dataset; resumable.
 
@@ -117,13 +103,11 @@ def run(
     chunk_seconds : float, optional
         Split each video into time chunks at least this long, analysed in parallel
         and stitched (the result equals one pass). Default: one task per video.
-    method, reference, regions, grid, expect, camera, compensate, smooth, step, scale, fps
-        As for :func:`flowdir.video.track`; ``fps`` is the frame rate of image
-        sequences. A manifest's cells override them per video.
-    alert_after, hysteresis : float
-        Seconds and degrees for the ``expect`` cells of manifests.
-    m_per_px : float, optional
-        Metres per pixel: adds m/s and km/h.
+    options : AnalysisOptions, optional
+        How every video is analysed (as for :func:`flowdir.video.analyze_video`);
+        ``fps`` is the frame rate of image sequences, ``alert_after`` and
+        ``hysteresis`` also apply to the ``expect`` cells of manifests. A manifest's
+        cells override the options per video.
     progress : callable, optional
         Called with a :class:`Progress` as tasks finish and about twice a second.
     on_dashboard : callable, optional
@@ -131,8 +115,9 @@ def run(
     on_notice : callable, optional
         Called with a line worth telling the user (a stale lock taken over);
         default: a ``UserWarning``.
-    **params
-        Parameters of the flow method.
+    **kwargs
+        Option fields that build or replace those of ``options`` (``method="fast"``,
+        ``regions=…``); any other keyword is a parameter of the flow method.
 
     Returns
     -------
@@ -152,40 +137,28 @@ def run(
         res = run(["clips/"], out="dataset", method="fast", chunk_seconds=60)
         read("dataset", "summary").to_pylist()  # one dict per video
     """
-    from .. import estimators
-
     t0 = time.perf_counter()
-    estimators.get_method(method)  # an unknown method is a command-line error, not 100 failures
+    opts = resolve(options, kwargs)  # a bad option is an error here, not 100 failed videos
     if chunk_seconds is not None and not (chunk_seconds > 0 and math.isfinite(chunk_seconds)):
         raise FlowdirError(f"chunk_seconds must be > 0; got {chunk_seconds!r}")
     if workers is not None and (scheduler is not None or workers < 1):
         raise FlowdirError(
             "--workers is for the local cluster (≥ 1); a --scheduler's cluster has its own"
         )
-    if fps is not None:
-        from .. import motion
-
-        motion.resolve_dt(fps=fps)
     out_ = Path(out).resolve()
     if out_.exists() and not out_.is_dir():
         raise FlowdirError(f"{out}: exists and is not a folder")
-    common = dict(
-        method=method,
-        reference=reference,
-        regions=tuple(regions),
-        grid=grid,
-        expect=expect,
-        camera=camera,
-        compensate=compensate,
-        smooth=smooth,
-        step=step,
-        scale=scale,
-        m_per_px=m_per_px,
-        **params,
-    )
+    # Every video's keywords for analyze_video: the option fields (fps is the image
+    # folders' own, pair workers are one per task) and the method's parameters.
+    common = {
+        **{f: getattr(opts, f) for f in FIELDS if f not in ("fps", "params", "workers")},
+        **opts.params,
+    }
     if isinstance(inputs, str | Path):
         inputs = [inputs]
-    found = find_inputs(inputs, fps=fps, alert_after=alert_after, hysteresis=hysteresis)
+    found = find_inputs(
+        inputs, fps=opts.fps, alert_after=opts.alert_after, hysteresis=opts.hysteresis
+    )
     if not found:
         raise FlowdirError("no inputs given")
     jobs, seen = [], set()

@@ -10,12 +10,6 @@ import click
 
 from .common import _analysis_options, _fmt, _video_options, cli
 
-#: The fields of the AnalysisOptions that batch.run takes as keywords.
-_RUN_OPTIONS = (
-    "method", "reference", "regions", "grid", "expect", "alert_after", "hysteresis", "camera",
-    "compensate", "smooth", "step", "scale", "fps", "m_per_px",
-)  # fmt: skip
-
 
 @cli.command()
 @click.argument("inputs", nargs=-1, required=True)
@@ -93,11 +87,11 @@ def batch(
     try:
         result = batch_mod.run(
             inputs,
+            options,
             out=out,
             scheduler=scheduler,
             workers=workers,
             chunk_seconds=chunk_seconds,
-            **{k: getattr(options, k) for k in _RUN_OPTIONS},
             progress=progress,
             on_dashboard=dashboard,
             on_notice=lambda msg: click.echo(msg, err=True),
