@@ -392,3 +392,45 @@ def _png(w: int, h: int) -> bytes:
     ok, buf = cv2.imencode(".png", rng.integers(0, 255, (h, w), dtype=np.uint8))
     assert ok
     return buf.tobytes()
+
+
+# --- decompression bombs ----------------------------------------------------------------
+
+
+def _bomb_png(w: int, h: int) -> bytes:
+    """A PNG whose header says w×h (its data is cut short: a decoder would try)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 4096))
+
+
+def _bomb_jpeg(w: int, h: int) -> bytes:
+    """A real small JPEG with its SOF0 size rewritten to w×h."""
+    import struct
+
+    import cv2
+    import numpy as np
+
+    ok, buf = cv2.imencode(".jpg", np.zeros((16, 16), np.uint8))
+    data = bytearray(buf.tobytes())
+    i = data.index(b"\xff\xc0")
+    data[i + 5 : i + 9] = struct.pack(">HH", h, w)
+    return bytes(data)
+
+
+@pytest.mark.parametrize("make", [_bomb_png, _bomb_jpeg])
+@pytest.mark.parametrize("which", ["frame0", "frame1"])
+def test_a_huge_image_is_refused_from_its_header(video, make, which):
+    small, bomb = _png(16, 16), make(20000, 20000)
+    files = {"frame0": ("a", small), "frame1": ("b", small)}
+    files[which] = ("bomb", bomb)
+    t = time.perf_counter()
+    r = video.post("/api/v1/flow", files=files)
+    assert r.status_code == 413, r.text
+    assert r.json()["field"] == which and "20000×20000" in r.json()["message"]
+    assert time.perf_counter() - t < 2.0

@@ -40,19 +40,60 @@ _FIELD = re.compile(r"^(frame0|frame1|dt|fps|method|region|noise_floor)\b")
 _FIELD_NAMES = {"region": "roi"}
 
 
+def _header_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from an image's header, without decoding it; None if unknown.
+
+    Pillow (installed with matplotlib) reads only the header when it opens a file
+    (PNG IHDR, JPEG SOF, BMP, TIFF, WebP, …); its format plugins are asked here
+    directly, as ``Image.open`` does, but without its own pixel limit, so that the
+    answer can say how large the image is. Formats Pillow does not know are left
+    to OpenCV.
+    """
+    import io
+
+    from PIL import Image
+
+    Image.init()
+    prefix = data[:16]
+    for fmt in Image.ID:
+        factory, accept = Image.OPEN[fmt]
+        try:
+            if accept is not None and not accept(prefix):
+                continue
+            im = factory(io.BytesIO(data), None)
+        except Exception:  # not this format (or a broken header): try the next
+            continue
+        try:
+            return im.size
+        finally:
+            im.close()
+    return None
+
+
+def _too_large(name: str, w: int, h: int) -> ApiError:
+    return ApiError(
+        413, f"{name} is {w}×{h} px; this server takes at most {MAX_PIXELS / 1e6:g} MP", name
+    )
+
+
 def _decode(name: str, data: bytes, filename: str | None) -> np.ndarray:
-    """An uploaded image as OpenCV reads it (BGR or gray, any depth)."""
+    """An uploaded image as OpenCV reads it (BGR or gray, any depth).
+
+    Its size is read from the header first: a small file of a huge image (a
+    decompression bomb) is refused before it is decoded.
+    """
     if not data:
         raise ApiError(422, f"{name} is empty", name)
+    size = _header_size(data)
+    if size is not None and size[0] * size[1] > MAX_PIXELS:
+        raise _too_large(name, *size)
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         shown = f" ({filename!r})" if filename else ""
         raise ApiError(422, f"{name}{shown} is not an image OpenCV can decode", name)
     h, w = img.shape[:2]
     if h * w > MAX_PIXELS:
-        raise ApiError(
-            413, f"{name} is {w}×{h} px; this server takes at most {MAX_PIXELS / 1e6:g} MP", name
-        )
+        raise _too_large(name, w, h)
     return img
 
 
