@@ -31,7 +31,7 @@ from . import opencv
 from .opencv import Flow, cached, call_opencv
 from .refine import residual
 
-__all__ = ["fuse", "large_displacement", "unresolved_fraction"]
+__all__ = ["fuse", "large_displacement", "unresolved_cells", "unresolved_fraction"]
 
 
 def _reduce(img: NDArray[np.uint8], levels: int) -> NDArray[np.uint8]:
@@ -193,15 +193,18 @@ def _warp_cost(
     h, w = frame0.shape[:2]
     gx = np.arange(w, dtype=np.float32)[None, :] + flow[..., 0]
     gy = np.arange(h, dtype=np.float32)[:, None] + flow[..., 1]
-    # A vector that leaves the frame matches the replicated border, not the scene: it
-    # gets no credit for the small residual that gives, but the cost of a typical
-    # vector of its own candidate (3× its median residual in the frame, at least 2
-    # gray levels), so that a right pan's vectors at the frame's edge are not lost.
-    outside = (gx < 0) | (gx > w - 1) | (gy < 0) | (gy > h - 1)
-    if outside.any():
-        inside = r[~outside]
-        r[outside] = max(3.0 * float(np.median(inside)), 2.0) if inside.size else 255.0
-    return cv2.blur(r, (size, size))
+    # A vector that leaves the frame matches the replicated border, not the scene: its
+    # residual is undefined. The window's mean counts only vectors that stay in the
+    # frame (so a right vector near the edge is not charged for its neighbours that
+    # leave), and a vector that leaves costs the most (255), so that a candidate
+    # which stays in the frame (the raw flow, when it is one) wins there. Charging
+    # 255 inside the window's mean too lost a 48 px pan's vectors within 15 px of the
+    # exit (fast's fused EPE 3.4 px); charging a typical residual of the candidate (3×
+    # its median) instead did worse on the MPI-Sintel large-motion pairs.
+    inside = ((gx >= 0) & (gx <= w - 1) & (gy >= 0) & (gy <= h - 1)).astype(np.float32)
+    cost = cv2.blur(r * inside, (size, size)) / np.maximum(cv2.blur(inside, (size, size)), 1e-3)
+    cost[inside == 0] = 255.0
+    return cost
 
 
 def fuse(
@@ -209,7 +212,7 @@ def fuse(
     frame1: NDArray[np.uint8],
     flows: Sequence[Flow],
     *,
-    size: int = 15,
+    size: int = 31,
 ) -> Flow:
     """Per pixel, the candidate flow with the smallest local warping residual.
 
@@ -271,3 +274,44 @@ def unresolved_fraction(
     x1 = np.clip(np.rint(xs + f[:, 0]), 0, w - 1).astype(np.intp)
     y1 = np.clip(np.rint(ys + f[:, 1]), 0, h - 1).astype(np.intp)
     return float(np.mean(np.abs(frame1[y1, x1].astype(np.int16) - a) > level))
+
+
+def unresolved_cells(
+    frame0: NDArray[np.uint8],
+    frame1: NDArray[np.uint8],
+    flow: Flow,
+    *,
+    step: int = 4,
+    level: float = 12.0,
+    cell: int = 64,
+    share: float = 0.5,
+    min_textured: int = 20,
+) -> float:
+    """Fraction of ``cell`` × ``cell`` px cells where ``flow`` leaves most texture unexplained.
+
+    The samples of :func:`unresolved_fraction`, counted per cell: a cell with at least
+    ``min_textured`` textured samples of which more than ``share`` are unexplained is a
+    failure. One fast object fails a few cells wholly while the frame's share stays
+    low; diffuse errors (fine texture, occlusion) spread thin over many cells.
+
+    Returns
+    -------
+    float
+        In [0, 1]; 0 when the frame holds no whole cell.
+    """
+    h, w = frame0.shape[:2]
+    ys, xs = np.mgrid[step // 2 : h - 3 : step, step // 2 : w - 3 : step]
+    a = frame0[ys, xs].astype(np.int16)
+    textured = np.abs(a - frame0[ys + 3, xs + 3]) > level
+    f = flow[ys, xs]
+    x1 = np.clip(np.rint(xs + f[..., 0]), 0, w - 1).astype(np.intp)
+    y1 = np.clip(np.rint(ys + f[..., 1]), 0, h - 1).astype(np.intp)
+    bad = textured & (np.abs(frame1[y1, x1].astype(np.int16) - a) > level)
+    k = max(1, cell // step)
+    rows, cols = bad.shape[0] // k, bad.shape[1] // k
+    if rows == 0 or cols == 0:
+        return 0.0
+    n_bad = bad[: rows * k, : cols * k].reshape(rows, k, cols, k).sum(axis=(1, 3))
+    n_tex = textured[: rows * k, : cols * k].reshape(rows, k, cols, k).sum(axis=(1, 3))
+    failed = (n_tex >= min_textured) & (n_bad > share * np.maximum(n_tex, 1))
+    return float(failed.mean())

@@ -118,9 +118,18 @@ def pipeline(
         flow = _refine_at(frame0, frame1, flow, refine_scale, refinement or {})
     if median is not None:
         flow = refine.weighted_median(frame0, flow, frame1=frame1, **median)
-    if large is not None and _large.unresolved_fraction(frame0, frame1, flow) > large["above"]:
+    if large is not None and _large_motion(frame0, frame1, flow, large):
         flow = _large_stage(frame0, frame1, flow, large)
     return flow
+
+
+def _large_motion(
+    frame0: NDArray[np.uint8], frame1: NDArray[np.uint8], flow: Flow, cfg: Mapping[str, Any]
+) -> bool:
+    if _large.unresolved_fraction(frame0, frame1, flow) > cfg["above"]:
+        return True
+    cells = cfg.get("cells_above")
+    return cells is not None and _large.unresolved_cells(frame0, frame1, flow) > cells
 
 
 def _large_stage(
@@ -141,7 +150,20 @@ def _large_stage(
         else:
             init = seed if cand.get("seeded", True) else None
             flows.append(opencv.dis(frame0, frame1, **kw, initial=init))
-    return _large.fuse(frame0, frame1, flows)
+        then = cand.get("refined")
+        if then is not None:
+            # The candidate refined by the preset's own later stages, kept beside it.
+            f = opencv.dis(frame0, frame1, **then["dis"], initial=flows[-1])
+            if then.get("refine_scale") is not None:
+                f = _refine_at(frame0, frame1, f, then["refine_scale"], then.get("refinement", {}))
+            flows.append(f)
+    fused = _large.fuse(frame0, frame1, flows, size=cfg.get("size", 31))
+    if cfg.get("median") is not None:
+        # Isolated wrong picks (a window where another candidate's residual happened to
+        # be lower) go: on the 4 MPI-Sintel pairs with 100+ px motion the outlier filter
+        # took 1.0–2.7 px off the sum of mean EPEs of every candidate set tried.
+        fused = refine.weighted_median(frame0, fused, frame1=frame1, **cfg["median"])
+    return fused
 
 
 def _refine_at(
@@ -198,18 +220,65 @@ _FAST_DIS = {"preset": "fast", "finest_scale": 0, "descent_iterations": 2, "refi
 # 48 px whole-frame shift 69%; so on small motion it costs one sampled check (≈0.1 ms).
 _LARGE_AT = 0.4
 
-# fast's stage: DIS fast with its full gradient descent (the short descent that makes
-# fast cheap also shortens its reach), and fast's own DIS seeded by the large
-# displacement flow, fused pixel by pixel. On the 5 Sintel pairs with ≥ 32 px motion:
-# ambush_2 57.9 → 38.7 px, market_5 54.3 → 21.2, temple_3 57.4 → 47.8 (raw DIS fast
-# 42.4, 22.6, 49.4); either candidate alone lost to raw DIS fast on one pair by 9–40%.
+# Motion of one fast object leaves the whole-frame share low (MPI-Sintel cave_4, 32 px
+# limbs: 0.20) but most textured pixels of some cells unexplained: the stage also runs
+# where more than 4% of the 64 px cells have over half their textured pixels
+# unexplained (large.unresolved_cells). cave_4: 6–7%; the 8 Middlebury pairs 0–2%
+# (Urban3 with fast's flow the most), the synthetic suite 0.
+_CELLS_AT = 0.04
+
+# The fusion's outlier filter: a weighted median that only replaces vectors it moves by
+# more than 0.5 px.
+_FUSED_MEDIAN: dict[str, Any] = {"radius": 9, "sigma": 10.0, "threshold": 0.5}
+
+# fast's stage fuses, pixel by pixel (estimators/large.fuse), raw DIS fast (the method
+# fast must not lose to) with fast's own flow, DIS fast with its full gradient descent
+# on half-resolution copies (the short descent that makes fast cheap also shortens its
+# reach), and fast's own DIS seeded by the large-displacement flow. With the raw flow
+# among the candidates the result loses to it only where the residual picks wrongly.
+# On the 4 MPI-Sintel pairs with 100+ px motion (raw DIS fast: ambush_2 42.4, ambush_4
+# 48.7, market_5 22.6, temple_3 49.4 px): 43.6, 48.5, 20.9, 38.6 px; without the raw
+# candidate 39.7, 49.4, 19.4, 46.9.
 _FAST_LARGE: dict[str, Any] = {
     "above": _LARGE_AT,
+    "cells_above": _CELLS_AT,
     "levels": 2,
+    "keep": True,
+    "size": 31,
+    "median": _FUSED_MEDIAN,
     "candidates": (
+        {"seeded": False, "dis": {"preset": "fast"}},
+        {"half_resolution": True, "seeded": True, "dis": _FAST_DIS},
         {"half_resolution": True, "seeded": False,
          "dis": {"preset": "fast", "finest_scale": 0, "refine_iterations": 0}},
-        {"half_resolution": True, "seeded": True, "dis": _FAST_DIS},
+    ),
+}  # fmt: skip
+
+# balanced's stage fuses raw DIS medium (the method balanced must not lose to), DIS
+# medium seeded by the large-displacement flow, and that flow refined by balanced's own
+# later stages (DIS on the full-resolution level, refinement at half resolution). On
+# ambush_2, ambush_4, cave_4 (raw DIS medium 39.5, 49.2, 4.8 px): 40.6, 50.5, 4.3 px;
+# with balanced's own flow (fast's fused flow refined) as a candidate instead of the
+# refined seeded one 44.8, 48.4, 4.3; raw and seeded alone 37.9, 50.0, 4.7.
+_BALANCED_DIS = {
+    "preset": "medium",
+    "finest_scale": 0,
+    "coarsest_scale": 0,
+    "patch_size": 6,
+    "patch_stride": 4,
+    "descent_iterations": 3,
+    "refine_iterations": 0,
+}
+_BALANCED_LARGE: dict[str, Any] = {
+    "above": _LARGE_AT,
+    "cells_above": _CELLS_AT,
+    "levels": 2,
+    "size": 31,
+    "median": _FUSED_MEDIAN,
+    "candidates": (
+        {"seeded": False, "dis": {"preset": "medium"}},
+        {"seeded": True, "dis": {"preset": "medium"},
+         "refined": {"dis": _BALANCED_DIS, "refine_scale": 0.5, "refinement": {"iterations": 1}}},
     ),
 }  # fmt: skip
 
@@ -240,7 +309,7 @@ PRESETS: dict[str, Preset] = {
     "balanced": Preset(
         "fast, then DIS on the full-resolution level from there, refined at half resolution",
         {
-            "initial": {k: v for k, v in _FAST.items() if k != "small"},
+            "initial": {k: v for k, v in _FAST.items() if k not in ("small", "large")},
             "estimator": "dis",
             "dis": {
                 "preset": "medium",
@@ -253,6 +322,7 @@ PRESETS: dict[str, Preset] = {
             },
             "refine_scale": 0.5,
             "refinement": {"iterations": 1},
+            "large": _BALANCED_LARGE,
             "small": _SMALL,
         },
     ),
@@ -271,13 +341,22 @@ PRESETS: dict[str, Preset] = {
             "estimator": "deepflow",
             "upscale": 1.35,
             "median": {"radius": 9, "sigma": 10.0, "threshold": 0.5, "trust": 2.0},
-            # Where DeepFlow leaves the motion unexplained: DIS medium seeded by the
-            # large-displacement flow, fused with DeepFlow's pixel by pixel.
+            # Where DeepFlow leaves the motion unexplained: DeepFlow's own flow, DIS
+            # medium seeded by the large-displacement flow and raw DIS medium, fused
+            # pixel by pixel. On the 4 MPI-Sintel pairs with 100+ px motion (raw
+            # DeepFlow: ambush_2 66.3, ambush_4 45.8, market_5 45.1, temple_3 51.1 px):
+            # 46.4, 47.8, 19.2, 30.3 px.
             "large": {
                 "above": _LARGE_AT,
+                "cells_above": _CELLS_AT,
                 "levels": 2,
                 "keep": True,
-                "candidates": ({"seeded": True, "dis": {"preset": "medium"}},),
+                "size": 31,
+                "median": _FUSED_MEDIAN,
+                "candidates": (
+                    {"seeded": True, "dis": {"preset": "medium"}},
+                    {"seeded": False, "dis": {"preset": "medium"}},
+                ),
             },
             "small": _SMALL,
         },
