@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
-.PHONY: run test bench lint install dev chromium demo clean
+.PHONY: run test fuzz bench lint install dev chromium demo clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +37,10 @@ chromium:
 
 test: dev chromium
 	$(BIN)/python -m pytest -q
+
+# The web API fuzzed from its OpenAPI schema, 500 cases per operation (make test runs 20).
+fuzz: dev
+	FLOWDIR_FUZZ_EXAMPLES=$${FLOWDIR_FUZZ_EXAMPLES:-500} $(BIN)/python -m pytest -q -p no:randomly tests/test_web_fuzz.py
 
 # About 20 minutes; bench/video_memory.py (a 10-minute 1080p clip, another 20) runs apart.
 bench: dev
