@@ -39,12 +39,25 @@ ROW_TYPES = {
     "end": "float64",
     "duration": "float64",
     "pairs": "int64",
+    # issue 12: still pairs, the camera's kind, per-object alerts
+    "still": "bool",
+    "camera_kind": "string",
+    "camera_ambiguous": "bool",
+    "track_id": "int64",
+    # issue 12: object rows (OBJECT_COLUMNS) and line counts (COUNT_COLUMNS)
+    "id": "int64",
+    "crossed": "string",
+    "line": "string",
+    "count": "int64",
     # the batch summary table (docs/batch.md)
     "compass": "string",
     "method": "string",
     "fingerprint": "string",
     "alerts": "int64",
     "chunks": "int64",
+    "tracks": "int64",
+    "crossings": "int64",
+    "lines": "string",
 }
 
 
