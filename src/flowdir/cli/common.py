@@ -127,6 +127,43 @@ def _analysis_options(f: Any) -> Any:
     return f
 
 
+def _object_options(f: Any) -> Any:
+    """The objects, counting-line and still-gate options of ``video`` and ``batch``."""
+    f = click.option(
+        "--count-bin", type=float, default=60.0, show_default=True, help="Seconds per counts bin."
+    )(f)
+    f = click.option(
+        "--no-objects", is_flag=True, help="No objects or tracks (lines then measure flux only)."
+    )(f)
+    f = click.option(
+        "--line",
+        "lines",
+        multiple=True,
+        metavar="NAME=x1,y1,x2,y2",
+        help="A counting line (source pixels, y down): tracks crossing it each way; repeatable.",
+    )(f)
+    f = click.option(
+        "--min-speed",
+        type=float,
+        default=0.0,
+        show_default=True,
+        help="Objects slower than this (px/s of the source) are dropped.",
+    )(f)
+    f = click.option(
+        "--min-area",
+        type=float,
+        default=100.0,
+        show_default=True,
+        help="Least moving area, px² of the source: for a pair to move (else still) and an object.",
+    )(f)
+    f = click.option(
+        "--noise-floor",
+        type=float,
+        help="Still below this displacement, px per pair (source pixels); default from the flow.",
+    )(f)
+    return f
+
+
 # --- the options video and batch share, as one AnalysisOptions -----------------------
 
 
@@ -134,6 +171,7 @@ def _analysis_options(f: Any) -> Any:
 _OPTION_PARAMS = (
     "method", "fps", "start", "end", "max_frames", "step", "reference", "grid", "alert_after",
     "hysteresis", "camera", "compensate", "smooth", "m_per_px", "calibrate",
+    "noise_floor", "min_area", "min_speed", "count_bin",
 )  # fmt: skip
 
 
@@ -147,6 +185,10 @@ def _video_options(params: dict[str, Any]) -> Any:
     values.update(
         roi=list(params["rois"]), expect=list(params["expects"]) or None, scale=params["resize"]
     )
+    if "lines" in params:  # --line NAME=x1,y1,x2,y2, repeatable
+        values["line"] = list(params["lines"])
+    if "no_objects" in params:
+        values["objects"] = not params["no_objects"]
     try:
         return AnalysisOptions.parse(values)
     except OptionError as exc:

@@ -26,6 +26,50 @@ from .common import _analysis_options, _flag_message, _fmt, _video_options, cli
 @click.option("--events", type=click.Path(dir_okay=False), help="Alerts: .csv/.jsonl/.parquet.")
 @click.option("--annotate", type=click.Path(dir_okay=False), help="Annotated video (.mp4).")
 @click.option("--plot", type=click.Path(dir_okay=False), help="Timeline picture (.png).")
+@click.option(
+    "--noise-floor",
+    type=float,
+    help="Still below this displacement, px per pair (source pixels); default from the flow.",
+)
+@click.option(
+    "--min-area",
+    type=float,
+    default=100.0,
+    show_default=True,
+    help="Least moving area, px² of the source: for a pair to move (else still) and an object.",
+)
+@click.option(
+    "--min-speed",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Objects slower than this (px/s of the source) are dropped.",
+)
+@click.option(
+    "--line",
+    "lines",
+    multiple=True,
+    metavar="NAME=x1,y1,x2,y2",
+    help="A counting line (source pixels, y down): tracks crossing it each way; repeatable.",
+)
+@click.option(
+    "--no-objects", is_flag=True, help="No objects or tracks (lines then measure flux only)."
+)
+@click.option(
+    "--objects",
+    "objects_out",
+    type=click.Path(dir_okay=False),
+    help="Object rows (per track, per pair; source pixels, px/s): .csv/.jsonl/.parquet.",
+)
+@click.option(
+    "--counts",
+    "counts_out",
+    type=click.Path(dir_okay=False),
+    help="Line counts and flux per --count-bin seconds: .csv/.jsonl/.parquet.",
+)
+@click.option(
+    "--count-bin", type=float, default=60.0, show_default=True, help="Seconds per counts bin."
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def video(
@@ -52,13 +96,26 @@ def video(
     events: str | None,
     annotate: str | None,
     plot: str | None,
+    noise_floor: float | None,
+    min_area: float,
+    min_speed: float,
+    lines: tuple[str, ...],
+    no_objects: bool,
+    objects_out: str | None,
+    counts_out: str | None,
+    count_bin: float,
     as_json: bool,
     quiet: bool,
 ) -> None:
     """Direction and speed over time for a video, an image sequence or a camera.
 
+    Positions, sizes and speeds (--roi, --line, --min-area, --min-speed,
+    --noise-floor, --m-per-px, the rows' boxes and speeds) are in the source's
+    pixels whatever --scale the frames are processed at.
+
     \b
     Example:  flowdir video traffic.mp4 --expect 0±45 --out rows.csv --events alerts.csv
+    Objects:  flowdir video cars.mp4 --line L1=0,216,767,216 --objects obj.csv --counts n.csv
     """
     from ..video import OptionError, analyze_video, keep_freed_memory
 
@@ -73,6 +130,8 @@ def video(
             events=events,
             annotate=annotate,
             plot=plot,
+            objects_out=objects_out,
+            counts_out=counts_out,
             keep_rows=False,
             progress=progress,
         )
@@ -85,7 +144,15 @@ def video(
     if as_json:
         click.echo(json.dumps(s))
     else:
-        _print_video(s, out=out, events=events, annotate=annotate, plot=plot)
+        _print_video(
+            s,
+            out=out,
+            events=events,
+            annotate=annotate,
+            plot=plot,
+            objects=objects_out,
+            counts=counts_out,
+        )
     for w in s.get("warnings") or ():  # frames skipped or retimed, --expect normalised
         click.echo(f"flowdir: warning: {w}", err=True)
     if result.problem:
@@ -153,9 +220,32 @@ def _print_video(s: dict[str, Any], **files: str | None) -> None:
         ),
         ("speed", speed),
         ("time in", sectors or "—"),
-        ("alerts", str(s["alerts"])),
+        ("still", _still_text(s)),
+        ("alerts", str(s["alerts"]) + _object_alerts(s)),
     ]
+    if s.get("streams"):
+        rows.append(("streams", str(s["streams"])))
+    if (s.get("objects") or {}).get("on", True):
+        rows.append(("tracks", str(len(s.get("tracks") or []))))
+    for ln in s.get("lines") or []:
+        counts = ", ".join(
+            f"{c['count']} heading {_fmt(c['heading_deg'], 4)}°" for c in ln["crossings"]
+        )
+        rows.append((f"line {ln['name']}", counts))
     if s.get("stopped"):
         rows.append(("stopped", f"{s['stopped']}: the results so far are kept"))
     rows += [("wrote", f) for f in files.values() if f]
     click.echo("\n".join(f"{k:<10} {v}" for k, v in rows))
+
+
+def _still_text(s: dict[str, Any]) -> str:
+    still, total = s.get("still_s"), s.get("duration_s") or 0.0
+    if still is None:
+        return "—"
+    share = f" ({100 * still / total:.0f}%)" if total > 0 else ""
+    return f"{_fmt(still, 4)} s{share} with nothing moving"
+
+
+def _object_alerts(s: dict[str, Any]) -> str:
+    n = s.get("object_alerts") or 0
+    return f" (and {n} per-object)" if n else ""

@@ -442,7 +442,10 @@ def track(
             ]
         flux = None
         if lines_px:
-            full = evidence.full_mask(flow.shape)
+            st = evidence.step  # the object cells at full resolution
+            full = np.zeros(flow.shape, bool)
+            up = np.repeat(np.repeat(cells, st, 0), st, 1)[: flow.shape[0], : flow.shape[1]]
+            full[: up.shape[0], : up.shape[1]] = up
             flux = {ln.name: tuple(v * k * k for v in ln.flux(flow, mask=full)) for ln in lines_px}
         gated = _Cells(cells, evidence.step, evidence.noise)
         return flow, analyse(flow), gated, objs, flux
