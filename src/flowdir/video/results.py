@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .. import circular, motion
 from ..field import FlowField, FlowStats
@@ -24,7 +25,14 @@ if TYPE_CHECKING:
     from .sources import Frame
     from .temporal import Event
 
-__all__ = ["EVENT_COLUMNS", "ROW_COLUMNS", "PairResult", "VideoResult", "summarize"]
+__all__ = [
+    "EVENT_COLUMNS",
+    "ROW_COLUMNS",
+    "PairResult",
+    "VideoResult",
+    "summarize",
+    "summarize_rows",
+]
 
 
 def _num(v: float | None) -> float | None:
@@ -87,6 +95,13 @@ ROW_COLUMNS = (
     "alert",
     "speed_m_s",
     "speed_km_h",
+    "moving_area",
+    "direction_share",
+    "direction2_deg",
+    "direction2_share",
+    "still",
+    "camera_kind",
+    "camera_ambiguous",
 )
 
 
@@ -122,6 +137,13 @@ def _row(
         "alert": bool(p.alerts.get(scope, False)),
         "speed_m_s": None if m_per_px is None else s.speed_median * m_per_px,
         "speed_km_h": None if m_per_px is None else s.speed_median * m_per_px * 3.6,
+        "moving_area": s.moving_area,
+        "direction_share": _num(s.direction_share),
+        "direction2_deg": _num(s.direction2),
+        "direction2_share": s.direction2_share,
+        "still": not math.isfinite(s.dominant_direction),
+        "camera_kind": None if cam is None else (cam.kind or None),
+        "camera_ambiguous": None if cam is None else bool(cam.ambiguous),
     }
 
 
@@ -134,6 +156,7 @@ EVENT_COLUMNS = (
     "speed",
     "max_deviation_deg",
     "pairs",
+    "track_id",
 )
 
 
@@ -162,7 +185,8 @@ def summarize(
     speed_unit: str,
     events: Sequence[Event] = (),
 ) -> dict[str, Any]:
-    """The whole clip's direction summary from its per-pair series.
+    """The whole clip's direction summary from its per-pair series (the keys of
+    before issue 12; :func:`summarize_rows` gives the full summary from rows).
 
     The dominant direction is the circular mean over time (each moving pair
     weighted by its dt); ``coherence`` is that mean's resultant length (1 = it
@@ -175,11 +199,7 @@ def summarize(
     s_ = np.asarray(speed, float)
     moving = np.isfinite(d_)
     mean = circular.mean_angle(d_, weights=dt_, reference=reference)
-    names = motion.compass(d_[moving], reference=reference)
     moving_time = float(dt_[moving].sum())
-    sectors = {n: 0.0 for n in ("N", "NE", "E", "SE", "S", "SW", "W", "NW")}
-    for n, w in zip(np.atleast_1d(names), dt_[moving], strict=True):
-        sectors[str(n)] += float(w) / moving_time if moving_time > 0 else 0.0
     return {
         "pairs": int(t_.size),
         "duration_s": float(t_[-1] + dt_[-1] - t_[0]) if t_.size else 0.0,
@@ -190,10 +210,157 @@ def summarize(
         "speed_p90": float(np.percentile(s_, 90)) if s_.size else 0.0,
         "speed_unit": speed_unit,
         "moving_share": float(moving_time / dt_.sum()) if dt_.size and dt_.sum() > 0 else 0.0,
-        "sectors": sectors,
+        "sectors": _sectors(d_[moving], dt_[moving], reference),
         "alerts": len(events),
         "reference": reference,
     }
+
+
+_SECTORS = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
+
+
+def _sectors(d: NDArray, w: NDArray, reference: str) -> dict[str, float]:
+    out = dict.fromkeys(_SECTORS, 0.0)
+    total = float(w.sum())
+    if d.size and total > 0:
+        for n, wi in zip(np.atleast_1d(motion.compass(d, reference=reference)), w, strict=True):
+            out[str(n)] += float(wi) / total
+    return out
+
+
+def _weighted_quantile(x: NDArray, w: NDArray, q: float) -> float:
+    """The q-quantile (0..1) of x under weights w (the smallest x whose cumulative
+    weight reaches q of the total)."""
+    if x.size == 0 or float(w.sum()) <= 0:
+        return 0.0
+    o = np.argsort(x)
+    c = np.cumsum(w[o])
+    return float(x[o][min(int(np.searchsorted(c, q * c[-1])), x.size - 1)])
+
+
+def _get(rows: Sequence[dict[str, Any]], key: str, default: float = math.nan) -> NDArray:
+    return np.array([default if r.get(key) is None else float(r[key]) for r in rows], dtype=float)
+
+
+def summarize_rows(
+    rows: Sequence[dict[str, Any]],
+    *,
+    reference: str,
+    speed_unit: str | None = None,
+    events: Sequence[Any] = (),
+    objects: Sequence[dict[str, Any]] | None = None,
+    scope: str = "frame",
+) -> dict[str, Any]:
+    """The clip's summary from its rows (:data:`ROW_COLUMNS`; one scope), as a batch
+    that stitched chunks' rows can recompute it.
+
+    A pair *moves* when its ``direction_deg`` is defined (not ``still``). Moving pairs
+    are weighted by ``moving_area`` × ``dt`` (``dt`` alone for rows without
+    ``moving_area``), so a car that passed outweighs the empty stretches around it
+    and a big motion outweighs a small one.
+
+    Keys: ``pairs``, ``duration_s``, ``still_s``, ``moving_s``, ``moving_share`` (of
+    the time); ``dominant_direction_deg`` and ``compass`` (the main direction mode of
+    the rows' two modes, weighted by area × share × dt), ``modes`` (list of
+    ``{direction_deg, share}``, empty when unimodal) and ``streams`` (text:
+    "two streams: 92° 48 %, −88° 45 %" or "one stream: 90°"); ``speed`` and
+    ``speed_p90`` (weighted over moving pairs), ``object_speed`` (median over
+    ``objects`` rows, when given); ``coherence`` (weighted mean of the pairs'
+    spatial coherence), ``steadiness`` (resultant length of the pairs' directions
+    over time: 1 = always the same way); ``sectors`` (weight share per compass
+    sector); ``camera`` (``moving_share``: share of the time the camera moved,
+    ``kinds``: share of the time per kind, ``ambiguous_share``: share of moving
+    pairs whose camera split was ambiguous); ``warnings``; ``alerts``;
+    ``reference``, ``speed_unit``.
+    """
+    rs = [r for r in rows if r.get("scope", "frame") == scope]
+    unit = speed_unit or (str(rs[0].get("speed_unit")) if rs else "px/s")
+    t_, dt_ = _get(rs, "t"), _get(rs, "dt", 0.0)
+    d1 = _get(rs, "direction_deg")
+    moving = np.isfinite(d1)
+    if rs and any("still" in r for r in rs):
+        moving &= ~np.array([bool(r.get("still")) for r in rs])
+    area = _get(rs, "moving_area")
+    area = np.where(np.isfinite(area) & (area > 0), area, 1.0) if rs else area
+    w = np.where(moving, area * dt_, 0.0)
+    share1 = _get(rs, "direction_share", 1.0)
+    share1 = np.where(np.isfinite(share1), share1, 1.0)
+    d2, share2 = _get(rs, "direction2_deg"), _get(rs, "direction2_share", 0.0)
+    share2 = np.where(np.isfinite(d2) & np.isfinite(share2), share2, 0.0)
+    ang = np.r_[d1[moving], d2[moving]]
+    wm = np.r_[(w * share1)[moving], (w * share2)[moving]]
+    ms = circular.modes(ang, weights=wm, reference=reference)
+    mean = circular.mean_angle(d1, weights=w, reference=reference)
+    main = ms[0].direction if ms else mean.direction
+    multi = len(ms) >= 2
+    coh = _get(rs, "coherence")
+    okc = moving & np.isfinite(coh)
+    spd = _get(rs, "speed", 0.0)
+    still_s = float(dt_[~moving].sum()) if rs else 0.0
+    moving_s = float(dt_[moving].sum()) if rs else 0.0
+    total = still_s + moving_s
+    kinds_t: dict[str, float] = {}
+    amb = 0.0
+    for r, dti, mv in zip(rs, dt_, moving, strict=True):
+        k = r.get("camera_kind")
+        if k:
+            kinds_t[str(k)] = kinds_t.get(str(k), 0.0) + float(dti)
+        if mv and r.get("camera_ambiguous"):
+            amb += float(dti)
+    cam_moving = sum(v for k, v in kinds_t.items() if k != "still")
+    camera = {
+        "moving_share": cam_moving / total if total > 0 and kinds_t else None,
+        "kinds": {k: v / total for k, v in sorted(kinds_t.items())} if total > 0 else {},
+        "ambiguous_share": amb / moving_s if moving_s > 0 and kinds_t else None,
+    }
+    warnings = []
+    if camera["ambiguous_share"] and camera["ambiguous_share"] >= 0.1:
+        warnings.append(
+            f"camera split ambiguous in {100 * camera['ambiguous_share']:.0f} % of the moving "
+            "time: which motion is the camera's was unclear there"
+        )
+    if rs and moving_s == 0:
+        warnings.append("nothing moved: no direction or speed")
+    elif multi:
+        warnings.append("motion in several directions: the dominant direction is the main stream's")
+    out: dict[str, Any] = {
+        "pairs": len(rs),
+        "duration_s": float(t_[-1] + dt_[-1] - t_[0]) if rs else 0.0,
+        "still_s": still_s,
+        "moving_s": moving_s,
+        "moving_share": moving_s / total if total > 0 else 0.0,
+        "dominant_direction_deg": _num(main),
+        "compass": motion.compass(main, reference=reference) if moving.any() else "",
+        "modes": [{"direction_deg": _num(m.direction), "share": m.share} for m in ms]
+        if multi
+        else [],
+        "streams": _streams(ms),
+        "coherence": float(np.average(coh[okc], weights=w[okc]))
+        if okc.any() and w[okc].sum() > 0
+        else None,
+        "steadiness": _num(mean.coherence) if moving.any() else None,
+        "speed": _weighted_quantile(spd[moving], w[moving], 0.5),
+        "speed_p90": _weighted_quantile(spd[moving], w[moving], 0.9),
+        "speed_unit": unit,
+        "sectors": _sectors(d1[moving], w[moving], reference),
+        "camera": camera,
+        "warnings": warnings,
+        "alerts": len(events),
+        "reference": reference,
+    }
+    if objects:
+        osp = np.array([float(o["speed"]) for o in objects if o.get("speed") is not None])
+        out["object_speed"] = float(np.median(osp)) if osp.size else None
+    return out
+
+
+def _streams(ms: Sequence[circular.Mode]) -> str:
+    if not ms:
+        return "no motion"
+    words = {1: "one stream", 2: "two streams", 3: "three streams"}
+    head = words.get(len(ms), f"{len(ms)} streams")
+    parts = ", ".join(f"{m.direction:.0f}° {100 * m.share:.0f}%".replace("-", "−") for m in ms)
+    return f"{head}: {parts}"
 
 
 def _series_rows(series: dict[str, list[float]], reference: str, unit: str) -> list[dict]:

@@ -93,6 +93,7 @@ class Event:
     speed: float
     max_deviation_deg: float
     pairs: int
+    track_id: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -104,6 +105,7 @@ class Event:
             "speed": _num(self.speed),
             "max_deviation_deg": _num(self.max_deviation_deg),
             "pairs": self.pairs,
+            "track_id": self.track_id,
         }
 
 
@@ -213,29 +215,92 @@ class Temporal:
         smooth: int = 5,
         reference: str = "right-ccw",
         compensate: bool = False,
+        min_area: float = 0.0,
+        min_speed: float = 0.0,
     ) -> None:
         self.smoother = _Smoother(smooth, reference)
         self.trackers = {s: AlertTracker(e, s, reference) for s, e in expects.items()}
         self.compensate = compensate
+        self.min_area, self.min_speed = float(min_area), float(min_speed)
+        self.reference = reference
+        self._track_on: dict[int, Event] = {}
+        self.track_events: list[Event] = []
 
-    def update(
-        self, t: float, values: dict[str, tuple[float, float, float, float | None, float | None]]
-    ) -> tuple[float, dict[str, bool]]:
+    def update(self, t: float, values: dict[str, tuple[Any, ...]]) -> tuple[float, dict[str, bool]]:
         """``values[scope] = (direction, speed, moving_fraction, object_direction,
-        object_speed)``; returns the smoothed frame direction and each scope's alert."""
-        d, spd, mov, _, _ = values["frame"]
+        object_speed[, moving_area])``; returns the smoothed frame direction and each
+        scope's alert.
+
+        A scope deviates only when it moves enough: its ``moving_area`` (px², a row
+        column; when given) ≥ ``min_area`` and its speed ≥ ``min_speed``; a still
+        scope (direction NaN) never deviates. Every input is a row column, so
+        :func:`~flowdir.video.replay` gives what one pass gives.
+        """
+        d, spd, mov = values["frame"][:3]
         smoothed = self.smoother.update(d, spd * mov)
         alerts = {}
         for scope, tr in self.trackers.items():
-            d, spd, _, od, ospd = values[scope]
+            v = values[scope]
+            d, spd, _, od, ospd = v[:5]
             if self.compensate and od is not None:
                 d, spd = od, ospd  # judged relative to the scene, camera motion removed
-            alerts[scope] = tr.update(t, d, spd)
+            area = v[5] if len(v) > 5 and v[5] is not None else math.inf
+            if area < self.min_area or not (spd is not None and spd >= self.min_speed):
+                d = math.nan  # not enough motion to deviate
+            alerts[scope] = tr.update(t, d, math.nan if spd is None else spd)
         return smoothed, alerts
+
+    def update_tracks(self, t: float, tracks: Sequence[Any], *, scope: str = "frame") -> list[int]:
+        """Per-object alerts: feed the live confirmed tracks (e.g.
+        :meth:`flowdir.objects.tracks.Tracker.update`'s) at time ``t``; a track
+        moving against ``scope``'s expectation for its ``min_duration`` (its
+        :meth:`~flowdir.objects.tracks.Track.against`, same hysteresis) raises an
+        :class:`Event` with ``track_id``, from ``t`` until it stops doing so or is
+        no longer fed. Returns the ids alerting now."""
+        tr = self.trackers.get(scope)
+        if tr is None:
+            return []
+        e = tr.expect
+        now = {}
+        for k in tracks:
+            if k.against(
+                center=e.center,
+                tolerance=e.tolerance,
+                alert_after=e.min_duration,
+                hysteresis=e.hysteresis,
+            ):
+                now[int(k.id)] = k
+        for tid, k in now.items():
+            ev = self._track_on.get(tid)
+            d = float(getattr(k, "flow_direction", math.nan))
+            sp = float(getattr(k, "speed", math.nan))
+            if ev is None:
+                dev = (
+                    abs(float(motion.angle_difference(d, e.center)))
+                    if math.isfinite(d)
+                    else math.nan
+                )
+                self._track_on[tid] = Event(scope, t, None, d, sp, dev, 1, track_id=tid)
+            else:
+                ev.pairs += 1
+                ev.direction_deg, ev.speed = d, sp
+                if math.isfinite(d):
+                    dev = abs(float(motion.angle_difference(d, e.center)))
+                    ev.max_deviation_deg = (
+                        dev
+                        if not math.isfinite(ev.max_deviation_deg)
+                        else max(ev.max_deviation_deg, dev)
+                    )
+        for tid in [i for i in self._track_on if i not in now]:
+            ev = self._track_on.pop(tid)
+            ev.end = t
+            self.track_events.append(ev)
+        return sorted(now)
 
     def events(self) -> list[Event]:
         evs = [e for tr in self.trackers.values() for e in tr.finish()]
-        return sorted(evs, key=lambda e: (e.start, e.scope))
+        evs += self.track_events + list(self._track_on.values())  # open ones: end None
+        return sorted(evs, key=lambda e: (e.start, e.scope, e.track_id or 0))
 
 
 def _expectations(expect: Any, scopes: list[str]) -> dict[str, Expectation]:
