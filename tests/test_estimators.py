@@ -10,11 +10,13 @@ from flowdir import evaluate
 from flowdir.cli import main
 from flowdir.estimators import (
     PRESETS,
+    Bound,
     Tracks,
     estimate,
     get_method,
     measured,
     method_names,
+    methods,
     track_features,
 )
 from flowdir.estimators.horn_schunck import horn_schunck
@@ -490,3 +492,110 @@ def test_dis_results_do_not_depend_on_earlier_calls(method: str) -> None:
     estimate(a, c, method=method)
     later = estimate(a, b, method=method)
     assert np.array_equal(first[0].dx, later.dx) and np.array_equal(first[0].dy, later.dy)
+
+
+# --- parameter bounds (issue 15) -------------------------------------------------------------
+
+
+def _numeric(v: object) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _edges(b: Bound, whole: bool) -> list[tuple[float, bool]]:
+    """(value, allowed) pairs just inside and just outside each finite limit of ``b``."""
+    if b.values is not None:
+        lo, hi = min(b.values), max(b.values)
+        gaps = [v for v in range(int(lo), int(hi) + 1) if v not in b.values]
+        return (
+            [(v, True) for v in b.values]
+            + [(lo - 1, False), (hi + 1, False)]
+            + [(g, False) for g in gaps]
+        )
+    out = []
+    for limit, is_open, down in ((b.low, b.low_open, -1), (b.high, b.high_open, +1)):
+        if limit is None or isinstance(limit, str):
+            continue
+        if whole:
+            inside, outside = (limit - down, limit) if is_open else (limit, limit + down)
+        else:
+            away = float(np.nextafter(limit, down * np.inf))
+            back = float(np.nextafter(limit, -down * np.inf))
+            inside, outside = (back, limit) if is_open else (limit, away)
+        out += [(inside, True), (outside, False)]
+    return out
+
+
+BOUNDED = [
+    pytest.param(m.name, k, value, ok, id=f"{m.name}-{k}-{value!r}-{'in' if ok else 'out'}")
+    for m in methods()
+    for k, b in m.bounds.items()
+    for value, ok in _edges(b, isinstance(m.defaults[k], int))
+]
+
+
+@pytest.mark.parametrize("method", [m.name for m in methods()])
+def test_every_numeric_parameter_declares_a_bound_its_default_meets(method: str) -> None:
+    m = get_method(method)
+    numeric = {k for k, v in m.defaults.items() if _numeric(v)}
+    assert set(m.bounds) == numeric, "declare a Bound for each numeric parameter (only those)"
+    for k, b in m.bounds.items():
+        assert b.values is not None or b.low is not None or b.high is not None, k
+        assert m.bind({k: m.defaults[k]})[k] == m.defaults[k]
+
+
+@pytest.mark.parametrize("method, name, value, ok", BOUNDED)
+def test_bounds_reject_just_outside_and_accept_just_inside(method, name, value, ok) -> None:
+    m = get_method(method)
+    if ok:
+        assert m.bind({name: value})[name] == value
+    else:
+        with pytest.raises(FlowdirError, match=rf"^{method}: params\.{name} must be .*; got "):
+            m.bind({name: value})
+
+
+def test_bound_messages_name_the_parameter_and_the_limit() -> None:
+    tvl1 = get_method("tvl1")
+    with pytest.raises(FlowdirError, match=r"^tvl1: params\.tau must be in \(0, 0\.25\]; got -1$"):
+        tvl1.bind({"tau": -1})  # an int where a float is expected is fine
+    with pytest.raises(FlowdirError, match=r"params\.inner_iterations must be in 1\.\.100; got 0"):
+        tvl1.bind({"inner_iterations": 0})
+    with pytest.raises(FlowdirError, match=r"params\.poly_n must be one of 5, 7; got 6"):
+        get_method("farneback").bind({"poly_n": 6})
+    with pytest.raises(FlowdirError, match=r"params\.alpha must be > 0; got 0"):
+        get_method("horn-schunck").bind({"alpha": 0})
+
+
+def test_patch_stride_is_bounded_by_the_patch_size_given_with_it() -> None:
+    dis = get_method("dis-fast")
+    assert dis.bind({"patch_size": 16, "patch_stride": 10})["patch_stride"] == 10
+    # alone, as the options layer binds each parameter, it is not held to the default size
+    assert dis.bind({"patch_stride": 10})["patch_stride"] == 10
+    with pytest.raises(
+        FlowdirError, match=r"params\.patch_stride must be < patch_size \(16\); got 16"
+    ):
+        dis.bind({"patch_size": 16, "patch_stride": 16})
+    with pytest.raises(FlowdirError, match=r"params\.patch_stride must be ≥ 1; got 0"):
+        dis.bind({"patch_size": 16, "patch_stride": 0})
+    with pytest.raises(FlowdirError, match=r"params\.patch_stride must be in \[1, patch_size\)"):
+        dis.bind({"patch_stride": 0})
+
+
+def test_out_of_bound_params_are_an_option_error_on_their_field() -> None:
+    from flowdir.video.options import AnalysisOptions, OptionError
+
+    with pytest.raises(OptionError) as info:
+        AnalysisOptions(method="tvl1", params={"tau": -1})
+    assert info.value.field == "params.tau"
+    assert "params.tau must be in (0, 0.25]; got -1" in str(info.value)
+    with pytest.raises(OptionError) as info:
+        AnalysisOptions(method="horn-schunck", params={"alpha": 1.0, "iterations": 10**6})
+    assert info.value.field == "params.iterations"
+    ok = AnalysisOptions(method="dis-fast", params={"patch_size": 16, "patch_stride": 10})
+    assert ok.params == {"patch_size": 16, "patch_stride": 10}
+
+
+def test_methods_verbose_shows_the_bounds(capsys) -> None:
+    assert main(["methods", "--verbose"]) == 0
+    out = capsys.readouterr().out
+    assert "tau=0.25 (in (0, 0.25])" in out and "poly_n=5 (one of 5, 7)" in out
+    assert "inner_iterations=30 (in 1..100)" in out

@@ -8,7 +8,9 @@ from .common import cli
 
 
 @cli.command("methods")
-@click.option("--verbose", "-v", is_flag=True, help="Also list each method's parameters.")
+@click.option(
+    "--verbose", "-v", is_flag=True, help="Also list each method's parameters and their bounds."
+)
 def methods_cmd(verbose: bool) -> None:
     """The optical-flow methods and presets, with their measured accuracy and speed.
 
@@ -42,10 +44,15 @@ def methods_cmd(verbose: bool) -> None:
         click.echo("  ".join([*cells, r[-1]]))
         if verbose and r is not header:
             m = estimators.get_method(r[0])
-            for label, params in (("pipeline", m.fixed), ("parameters", m.defaults)):
-                if params:
-                    text = ", ".join(f"{k}={v!r}" for k, v in params.items())
-                    click.echo(f"    {label}: {text}")
+            if m.fixed:
+                text = ", ".join(f"{k}={v!r}" for k, v in m.fixed.items())
+                click.echo(f"    pipeline: {text}")
+            if m.defaults:
+                text = ", ".join(
+                    f"{k}={v!r}" + (f" ({m.bounds[k]})" if k in m.bounds else "")
+                    for k, v in m.defaults.items()
+                )
+                click.echo(f"    parameters: {text}")
     meas = next((estimators.measured(m.name) for m in estimators.methods()), None)
     if meas is not None:
         click.echo(f"\nmeasured: {meas.note}\nreproduce: {meas.command}")

@@ -31,6 +31,7 @@ from .lucas_kanade import Tracks, track_features
 
 __all__ = [
     "PRESETS",
+    "Bound",
     "Measured",
     "Method",
     "Tracks",
@@ -64,6 +65,72 @@ class Measured:
 
 
 @dataclass(frozen=True)
+class Bound:
+    """The allowed values of one numeric method parameter.
+
+    ``low``/``high`` are the limits (None: none on that side; ``high`` may also name
+    another parameter of the method, checked when that one is given in the same call),
+    ``low_open``/``high_open`` exclude the limit itself, and ``values`` (when set) is the
+    whole list of allowed values instead. Every numeric parameter of every registered
+    method has one, so no request can make one pair take minutes or exhaust memory.
+    """
+
+    low: float | None = None
+    high: float | str | None = None
+    low_open: bool = False
+    high_open: bool = False
+    values: tuple[float, ...] | None = None
+
+    def __str__(self) -> str:
+        if self.values is not None:
+            return "one of " + ", ".join(str(v) for v in self.values)
+        lo, hi = self.low, self.high
+        if lo is not None and hi is not None:
+            if not (self.low_open or self.high_open) and _whole(lo) and _whole(hi):
+                return f"in {lo}..{hi}"
+            left, right = "(" if self.low_open else "[", ")" if self.high_open else "]"
+            return f"in {left}{lo}, {hi}{right}"
+        if lo is not None:
+            return f"{'>' if self.low_open else '≥'} {lo}"
+        if hi is not None:
+            return f"{'<' if self.high_open else '≤'} {hi}"
+        return "any value"
+
+    def violation(self, value: float, given: Mapping[str, Any]) -> str | None:
+        """Why ``value`` is not allowed (None if it is); ``given``: the call's other params."""
+        if self.values is not None:
+            return None if value in self.values else f"must be {self}"
+        lo, hi = self.low, self.high
+        if isinstance(hi, str):
+            if hi not in given:
+                hi = None
+            else:
+                ref = given[hi]
+                if lo is not None and not (value > lo if self.low_open else value >= lo):
+                    return f"must be {Bound(lo, low_open=self.low_open)}"
+                if not (value < ref if self.high_open else value <= ref):
+                    return f"must be {'<' if self.high_open else '≤'} {self.high} ({ref})"
+                return None
+        bad_lo = lo is not None and not (value > lo if self.low_open else value >= lo)
+        bad_hi = hi is not None and not (value < hi if self.high_open else value <= hi)
+        return f"must be {self}" if bad_lo or bad_hi else None
+
+
+def _whole(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _in(low: float, high: float) -> Bound:
+    """Closed range ``low..high``."""
+    return Bound(low, high)
+
+
+POSITIVE = Bound(0, low_open=True)
+NON_NEGATIVE = Bound(0)
+FRACTION = Bound(0, 1, low_open=True, high_open=True)
+
+
+@dataclass(frozen=True)
 class Method:
     """One registered estimator.
 
@@ -84,6 +151,9 @@ class Method:
         Arguments always passed to the solver (not user-settable).
     choices : mapping
         Allowed values of string parameters.
+    bounds : mapping
+        The :class:`Bound` of every numeric (int or float, not bool) parameter,
+        checked by :meth:`bind`.
     color : bool
         The solver wants BGR frames rather than gray.
     min_side : int
@@ -97,6 +167,7 @@ class Method:
     defaults: Mapping[str, Any] = field(default_factory=dict)
     fixed: Mapping[str, Any] = field(default_factory=dict)
     choices: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    bounds: Mapping[str, Bound] = field(default_factory=dict)
     color: bool = False
     min_side: int = MIN_SIDE
 
@@ -111,11 +182,17 @@ class Method:
         out = dict(self.defaults)
         for k, v in params.items():
             out[k] = _check_param(self, k, v, self.defaults[k])
+        given = {k: out[k] for k in params}
+        for k in params:
+            b = self.bounds.get(k)
+            why = None if b is None else b.violation(out[k], given)
+            if why is not None:
+                raise FlowdirError(f"{self.name}: params.{k} {why}; got {params[k]!r}")
         return out
 
 
 def _check_param(m: Method, name: str, value: Any, default: Any) -> Any:
-    where = f"{m.name}: {name}"
+    where = f"{m.name}: params.{name}"
     if isinstance(default, bool):
         if not isinstance(value, bool | np.bool_):
             raise FlowdirError(f"{where} must be true or false; got {value!r}")
@@ -255,6 +332,19 @@ def estimate(
 for _name, _preset in _presets.PRESETS.items():
     register(Method(_name, _preset.summary, "preset", _preset.solver, fixed=_preset.config))
 
+#: DIS (OpenCV's DISOpticalFlow): pyramid levels, patches and iterations.
+_DIS_BOUNDS = {
+    "finest_scale": _in(0, 6),
+    "coarsest_scale": _in(-1, 10),  # -1: chosen from the frame size
+    "patch_size": _in(4, 64),
+    "patch_stride": Bound(1, "patch_size", high_open=True),  # vs the default: dis() checks
+    "descent_iterations": _in(1, 100),
+    "refine_iterations": _in(0, 50),
+    "refine_alpha": POSITIVE,
+    "refine_gamma": POSITIVE,
+    "refine_delta": POSITIVE,
+}
+
 for _p, _what in (
     ("ultrafast", "fastest OpenCV preset"),
     ("fast", "OpenCV preset"),
@@ -268,6 +358,7 @@ for _p, _what in (
             _cv.dis,
             defaults=_cv.dis_parameters(_p),
             fixed={"preset": _p},
+            bounds=_DIS_BOUNDS,
         )
     )
 
@@ -285,6 +376,14 @@ register(
             poly_n=5,
             poly_sigma=1.2,
             gaussian=False,
+        ),
+        bounds=dict(
+            pyr_scale=FRACTION,
+            levels=_in(1, 10),
+            winsize=_in(3, 101),
+            iterations=_in(1, 50),
+            poly_n=Bound(values=(5, 7)),
+            poly_sigma=Bound(0, 3, low_open=True),
         ),
     )
 )
@@ -306,6 +405,18 @@ register(
             fb_threshold=1.0,
             neighbours=128,
         ),
+        bounds=dict(
+            max_corners=_in(1, 100_000),
+            quality_level=Bound(0, 1, low_open=True),
+            min_distance=_in(0.0, 1000.0),
+            block_size=_in(1, 31),
+            win_size=_in(3, 101),
+            max_level=_in(0, 8),
+            iterations=_in(1, 100),
+            epsilon=POSITIVE,
+            fb_threshold=POSITIVE,
+            neighbours=_in(1, 1024),
+        ),
     )
 )
 register(
@@ -326,6 +437,19 @@ register(
             scale_step=0.8,
             gamma=0.0,
             median_filtering=5,
+        ),
+        bounds=dict(
+            tau=Bound(0, 0.25, low_open=True),  # the scheme diverges above 1/4
+            lambda_=POSITIVE,
+            theta=POSITIVE,
+            scales=_in(1, 10),
+            warps=_in(1, 20),
+            epsilon=POSITIVE,
+            inner_iterations=_in(1, 100),
+            outer_iterations=_in(1, 100),
+            scale_step=FRACTION,
+            gamma=NON_NEGATIVE,  # 0: no illumination term
+            median_filtering=Bound(values=(1, 3, 5)),  # OpenCV's float median: 3 or 5; 1 off
         ),
     )
 )
@@ -360,6 +484,7 @@ register(
             variational_refinement=False,
         ),
         choices={"interpolation": ("epic", "geodesic", "ric")},
+        bounds={"grid_step": _in(1, 64), "forward_backward_threshold": _in(0.0, 100.0)},
         color=True,
         min_side=48,
     )
@@ -371,6 +496,17 @@ register(
         "flowdir",
         _hs.horn_schunck,
         defaults=_hs.DEFAULTS,
+        bounds=dict(
+            alpha=POSITIVE,
+            iterations=_in(1, 1000),
+            warps=_in(1, 20),
+            # levels grow as 1/(1 - downscale²) in total pixels: 0.95 is already ~10×
+            downscale=Bound(0, 0.95, low_open=True),
+            min_size=Bound(8),
+            median_size=Bound(values=(1, 3, 5)),
+            presmooth=_in(0.0, 10.0),
+            finest_level=_in(0, 8),
+        ),
     )
 )
 
