@@ -12,9 +12,10 @@ Then, in one run:
 
 1. accuracy of ``flowdir video --method fast`` (direction error °, speed error %);
 2. throughput of ``flowdir video --method fast --out rows.csv`` end to end against a bare
-   loop (PyAV decode → gray → OpenCV DIS ultrafast), interleaved, whole processes; and of
+   loop (PyAV decode → gray → OpenCV DIS ultrafast), interleaved, whole processes; of
    ``--method dis-ultrafast``, the bare loop's own estimator, to tell what the pipeline
-   adds from what the preset costs;
+   adds from what the preset costs; and of the same run with ``--annotate out.mp4`` (colour
+   decoding, drawing, x264 in its thread), as a ratio to the run without;
 3. motionflow (pip package, its CLI, default Farneback, in its own venv because it
    needs opencv-python-headless, which conflicts with our opencv-contrib): its frames/s
    and the direction and speed of its flow (its library's estimator on the same pairs).
@@ -228,10 +229,13 @@ def main() -> None:
 
     # The same estimator as the bare loop, to show what the pipeline adds or costs apart
     # from the preset's own price (the fast preset's DIS costs about 3× ultrafast's).
+    annotated = f"flowdir video --method {args.method} --out rows.csv --annotate out.mp4"
     cmds = {
         "bare loop (PyAV + gray + DIS ultrafast)": [sys.executable, "-c", BARE, clip],
         f"flowdir video --method {args.method} --out rows.csv": ours_cmd(args.method),
         "flowdir video --method dis-ultrafast --out rows.csv": ours_cmd("dis-ultrafast"),
+        # the annotated video: colour decoding, drawing and x264 on top of the same run
+        annotated: [*ours_cmd(args.method), "--annotate", str(work / "annotated.mp4")],
     }
     times: dict[str, list[float]] = {k: [] for k in cmds}
     for cmd in cmds.values():
@@ -247,6 +251,8 @@ def main() -> None:
     print("|---|---|---|---|")
     for k, t in med.items():
         print(f"| {k} | {t:.2f} | {pairs / t:.1f} | {mb / t:.2f} |")
+    ratio = mo / med[annotated]
+    print(f"\nannotated / {args.method} alone, throughput: {ratio:.2f}× (target ≥ 0.75×)")
 
     if args.no_motionflow:
         return

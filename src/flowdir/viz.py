@@ -19,12 +19,26 @@ from numpy.typing import NDArray
 from . import circular, motion
 from .field import FlowField, FlowStats
 from .motion import FlowdirError
+from .overlay import (
+    _FONT,
+    _SHIFT,
+    _arrow_polylines,
+    _camera_note,
+    _dial,
+    _dial_geometry,
+    _polyarrows,
+    draw_lines,
+    draw_tracks,
+    track_color,
+)
 
 __all__ = [
     "PYPLOT_LOCK",
     "annotate_frame",
     "arrows",
     "color_legend",
+    "draw_lines",
+    "draw_tracks",
     "flow_to_color",
     "flow_with_legend",
     "pair_pictures",
@@ -33,6 +47,7 @@ __all__ = [
     "rose",
     "save_png",
     "timeline",
+    "track_color",
 ]
 
 RGB = NDArray[np.uint8]
@@ -178,7 +193,11 @@ def flow_with_legend(
 
 
 def _draw_arrows(img: RGB, flow: FlowField, step: int, scale: float | None, floor: float) -> float:
-    """Draw the flow's arrows onto ``img`` in place; returns the scale used."""
+    """Draw the flow's arrows onto ``img`` in place; returns the scale used.
+
+    Each arrow is drawn dark and wide, then in its direction's colour (a touch darker
+    than the wheel); arrows of about the same colour are drawn in one call.
+    """
     h, w = flow.shape
     ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
     u, v = flow.dx[ys, xs], flow.dy[ys, xs]
@@ -188,15 +207,22 @@ def _draw_arrows(img: RGB, flow: FlowField, step: int, scale: float | None, floo
         keep &= flow.valid[ys, xs]
     if not keep.any():
         return 1.0 if scale is None else scale
+    u, v, length = u[keep].astype(np.float64), v[keep].astype(np.float64), length[keep]
     if scale is None:
-        p95 = float(np.percentile(length[keep], 95))
+        p95 = float(np.percentile(length, 95))
         scale = 0.9 * step / p95 if p95 > 0 else 1.0
-    colors = flow_to_color(u[keep], v[keep], max_flow=float(length[keep].max()))
-    for x, y, a, b, c in zip(xs[keep], ys[keep], u[keep], v[keep], colors, strict=True):
-        end = (int(round(x + scale * a)), int(round(y + scale * b)))
-        color = tuple(int(t) * 3 // 4 for t in c)  # a touch darker than the wheel
-        cv2.arrowedLine(img, (int(x), int(y)), end, (0, 0, 0), 2, cv2.LINE_AA, tipLength=0.3)
-        cv2.arrowedLine(img, (int(x), int(y)), end, color, 1, cv2.LINE_AA, tipLength=0.3)
+    x0, y0 = xs[keep].astype(np.float64), ys[keep].astype(np.float64)
+    shafts, heads = _arrow_polylines(x0, y0, x0 + scale * u, y0 + scale * v)
+    half = 1 << (_SHIFT - 1)  # a dark, 2 px wide (not anti-aliased: 5× cheaper) outline
+    outline = [*((shafts + half) >> _SHIFT), *((heads + half) >> _SHIFT)]
+    cv2.polylines(img, outline, False, (0, 0, 0), 2, cv2.LINE_8)
+    colors = flow_to_color(u, v, max_flow=float(length.max())).astype(np.int32) * 3 // 4
+    q = colors // 16
+    groups = np.unique(q[:, 0] * 256 + q[:, 1] * 16 + q[:, 2], return_inverse=True)[1]
+    for g in range(int(groups.max()) + 1):
+        sel = groups == g
+        c = tuple(int(x) for x in colors[sel].mean(axis=0))
+        _polyarrows(img, shafts[sel], heads[sel], c, 1)
     return scale
 
 
@@ -253,29 +279,47 @@ def annotate_frame(
     alert: bool = False,
     step: int | None = None,
     scale: float | None = None,
+    tracks: Any = (),
+    lines: Any = (),
+    line_counts: Any = None,
+    still: bool | None = None,
+    reference: str | None = None,
+    coords_scale: float = 1.0,
 ) -> RGB:
-    """A video frame with the flow's arrows and a compass of the dominant direction.
+    """A video frame with the flow's arrows, a compass, tracked objects and counting lines.
 
     The compass has N up on screen; its needle points the way things move, with
-    the speed and the direction (in the statistics' reference) written beside it.
+    the speed and the direction (in the statistics' reference) written beside it, and
+    a note of what the camera did when it moved (its kind: pan, forward, …). A still
+    pair (``still``, by default when the statistics have no direction) gets no arrows
+    and reads "still". Tracks (:func:`draw_tracks`) and lines with their running counts
+    (:func:`draw_lines`, headings in ``reference``, by default the statistics') are in
+    source pixels: ``coords_scale`` (frame px per source px) puts them on the frame.
     An alert draws a red border and "AGAINST EXPECTED DIRECTION".
+
+    Drawn on one copy of the frame; what does not change between frames (the dial, the
+    lines) is drawn once and blended on its own pixels.
     """
-    img = _rgb(frame).copy()
+    img = _rgb(frame)
+    if np.may_share_memory(img, frame):
+        img = img.copy()
     h, w = img.shape[:2]
-    _draw_arrows(img, flow, step or max(16, min(h, w) // 18), scale, stats.noise_floor)
-    r = max(18, min(h, w) // 10)
-    c = (r + 10, r + 10)
-    overlay = img.copy()
-    cv2.circle(overlay, c, r + 6, (255, 255, 255), -1, cv2.LINE_AA)
-    img = cv2.addWeighted(overlay, 0.7, img, 0.3, 0)
-    cv2.circle(img, c, r, (60, 60, 60), 1, cv2.LINE_AA)
-    font, fs = cv2.FONT_HERSHEY_SIMPLEX, max(0.35, r / 60)
-    for name, deg in (("N", 90.0), ("E", 0.0), ("S", -90.0), ("W", 180.0)):
-        ux, uy = motion.unit_vector(deg)  # screen directions, right-ccw
-        (tw, th), _ = cv2.getTextSize(name, font, fs, 1)
-        p = (int(c[0] + 0.78 * r * ux - tw / 2), int(c[1] + 0.78 * r * uy + th / 2))
-        cv2.putText(img, name, p, font, fs, (90, 90, 90), 1, cv2.LINE_AA)
-    if stats.moving:
+    if (h, w) != flow.shape:
+        raise FlowdirError(f"frame is {w}×{h} but the flow is {flow.shape[1]}×{flow.shape[0]}")
+    still = not stats.moving if still is None else bool(still)
+    if not still:
+        floor = stats.noise_floor * coords_scale  # the statistics are in source pixels
+        _draw_arrows(img, flow, step or max(24, min(h, w) // 12), scale, floor)
+    if lines:
+        draw_lines(
+            img, lines, line_counts, reference=reference or stats.reference, scale=coords_scale
+        )
+    if tracks:
+        secs = 0.5 if flow.dt is not None else 10.0  # px/pair without dt: ten pairs ahead
+        draw_tracks(img, tracks, scale=coords_scale, arrows=not still, arrow_s=secs)
+    _dial(h, w).blend(img)
+    r, c, fs = _dial_geometry(h, w)
+    if not still and stats.moving:
         ux, uy = motion.unit_vector(
             stats.dominant_direction, reference=stats.reference, units=stats.units
         )
@@ -284,30 +328,27 @@ def annotate_frame(
         deg = float(motion.to_degrees(stats.dominant_direction, stats.units))
         text = f"{stats.speed_median:.3g} {stats.speed_unit}  {deg:.1f} deg {stats.compass}"
     else:
-        text = "no motion"
-    lines = [text, f"({stats.reference})" + ("" if t is None else f"  t={t:.2f} s")]
+        text = "still"
+    texts = [text, f"({stats.reference})" + ("" if t is None else f"  t={t:.2f} s")]
+    note = _camera_note(stats)
+    if note:
+        texts.append(note)
     lh = int(26 * fs / 0.5)
-    sizes = [cv2.getTextSize(line, font, fs * 1.1, 1)[0] for line in lines]
-    x0, y0 = c[0] + r + 12, c[1] - lh // 2 - 4
-    x1, y1 = x0 + max(sz[0] for sz in sizes) + 12, y0 + lh * len(lines) + 6
-    panel = img.copy()
-    cv2.rectangle(panel, (x0, y0), (min(x1, w - 1), y1), (0, 0, 0), -1)
-    img = cv2.addWeighted(panel, 0.55, img, 0.45, 0)
-    for i, line in enumerate(lines):
+    width = max(cv2.getTextSize(s, _FONT, fs * 1.1, 1)[0][0] for s in texts)
+    x0, y0 = c[0] + r + 12, max(0, c[1] - lh // 2 - 4)
+    x1, y1 = min(x0 + width + 12, w), min(y0 + lh * len(texts) + 6, h)
+    if x1 > x0 and y1 > y0:
+        panel = img[y0:y1, x0:x1]
+        panel[:] = (panel.astype(np.uint16) * 115 >> 8).astype(np.uint8)  # 45 % of the frame
+    for i, s in enumerate(texts):
         p = (x0 + 6, y0 + lh * (i + 1) - 6)
-        cv2.putText(img, line, p, font, fs * 1.1, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(img, s, p, _FONT, fs * 1.1, (255, 255, 255), 1, cv2.LINE_AA)
     if alert:
         cv2.rectangle(img, (2, 2), (w - 3, h - 3), (230, 0, 0), 6)
         cv2.putText(
-            img,
-            "AGAINST EXPECTED DIRECTION",
-            (14, h - 16),
-            font,
-            fs * 1.2,
-            (230, 0, 0),
-            2,
+            img, "AGAINST EXPECTED DIRECTION", (14, h - 16), _FONT, fs * 1.2, (230, 0, 0), 2,
             cv2.LINE_AA,
-        )
+        )  # fmt: skip
     return img
 
 
