@@ -26,7 +26,7 @@ from pydantic import BaseModel
 from starlette.datastructures import UploadFile
 
 from ..motion import FlowdirError
-from ..video.options import AnalysisOptions, OptionError, check_in_frame
+from ..video.options import AnalysisOptions, OptionError, check_in_frame, check_line_in_frame
 from . import uploads
 from .errors import ApiError, error_responses
 from .jobs import Job, JobManager, QueueFull, UnreadableJob
@@ -159,7 +159,7 @@ def _not_finite(value: Any, path: str = "") -> tuple[str, str] | None:
 
 
 def _check_source(manager: JobManager, options: dict[str, Any], info: dict[str, Any]) -> None:
-    """What needs the video itself: regions in its frame, ``start`` before its end.
+    """What needs the video itself: regions and lines in its frame, ``start`` before its end.
 
     Only for runners that check video options (``check_options``); the size and
     length are those the upload's probe found (:func:`flowdir.web.uploads.probe`).
@@ -177,6 +177,11 @@ def _check_source(manager: JobManager, options: dict[str, Any], info: dict[str, 
                 check_in_frame(region, (int(height), int(width)))
             except FlowdirError as exc:
                 raise ApiError(422, str(exc), "options.roi") from None
+        for line in o.lines:
+            try:
+                check_line_in_frame(line, (int(height), int(width)))
+            except FlowdirError as exc:
+                raise ApiError(422, str(exc), "options.line") from None
     duration = info.get("duration_s")
     if duration and o.start and o.start >= duration:
         raise ApiError(

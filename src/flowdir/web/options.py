@@ -21,7 +21,8 @@ __all__ = ["KEYS", "OptionError", "Plan", "check_video_options", "video_plan"]
 KEYS = (
     "method", "params", "reference", "roi", "grid", "expect", "alert_after", "hysteresis",
     "camera", "compensate", "noise_floor", "smooth", "step", "scale", "start", "end",
-    "max_frames", "m_per_px", "annotate",
+    "max_frames", "m_per_px", "objects", "line", "min_area", "min_speed", "count_bin",
+    "annotate",
 )  # fmt: skip
 
 
