@@ -29,7 +29,9 @@ from flowdir.video import EVENT_COLUMNS, ROW_COLUMNS, Expectation, analyze_video
 distributed = pytest.importorskip("distributed")
 
 EXPECT = Expectation(0.0, 45.0, min_duration=0.2)
-OPTS = dict(method="dis-ultrafast", expect=EXPECT, smooth=4)
+# objects off: tracks need one pass, so a video with objects is one chunk (plan.one_pass);
+# these tests are about time chunks (objects and lines: the tests at the end)
+OPTS = dict(method="dis-ultrafast", expect=EXPECT, smooth=4, objects=False)
 
 
 @pytest.fixture(scope="module")
@@ -174,7 +176,7 @@ def test_broken_files_fail_alone(cluster, clips, tmp_path):
 
 def test_killed_worker_costs_only_a_retry(cluster, tmp_path):
     path = reversing_clip(tmp_path / "big.mp4", seconds=(1.2, 1.2, 1.2), shape=(240, 320))
-    opts = dict(method="dis-medium", expect=EXPECT)
+    opts = dict(method="dis-medium", expect=EXPECT, objects=False)
     out = tmp_path / "ds"
     box: dict = {}
     since = time.time()
@@ -446,6 +448,7 @@ def test_cli_ctrl_c_then_resume(cluster, tmp_path):
         "dis-medium",
         "--chunk-seconds",
         "0.3",
+        "--no-objects",
     ]
     proc = subprocess.Popen(
         [sys.executable, "-m", "flowdir", "batch", str(path), *map(str, args)],
@@ -461,7 +464,9 @@ def test_cli_ctrl_c_then_resume(cluster, tmp_path):
     assert proc.returncode == 130, stderr
     assert "run the same command to resume" in stderr
     assert not list((out / "summary").glob("*"))
-    res = batch.run([path], out=out, scheduler=cluster, method="dis-medium", chunk_seconds=0.3)
+    res = batch.run(
+        [path], out=out, scheduler=cluster, method="dis-medium", chunk_seconds=0.3, objects=False
+    )
     assert res.chunks_reused >= 1 and res.summaries[0]["status"] == "ok"
     assert [r["pair"] for r in dataset_rows(out, path)] == list(range(75))
 
@@ -647,6 +652,7 @@ def test_cli_ctrl_c_on_a_local_cluster_prints_one_line(tmp_path):
     path = reversing_clip(tmp_path / "v.mp4", shape=(240, 320))
     out = tmp_path / "ds"
     args = ["--out", out, "--workers", "2", "--method", "dis-medium", "--chunk-seconds", "0.3"]
+    args.append("--no-objects")  # a video with objects is one chunk
     proc = subprocess.Popen(
         [sys.executable, "-m", "flowdir", "batch", str(path), *map(str, args)],
         stdout=subprocess.PIPE,
@@ -681,3 +687,94 @@ def test_manifest_cells_must_be_finite(tmp_path, header, row, words):
         csv.writer(f).writerows([header, row])
     with pytest.raises(FlowdirError, match=re.escape(f"{m}{words}")):
         batch.find_inputs([m])
+
+
+# --- objects and counting lines (issue 12) -----------------------------------------------
+
+
+def objects_clip(path):
+    """A 96×128 clip of 16 frames: one textured rectangle going right at 5 px/frame
+    (125 px/s), crossing x = 64 at about frame 11."""
+    from flowdir.objects.synthetic import ObjectScene, SceneObject
+
+    obj = SceneObject(1, "rect", 24, 16, 10, 48, 5.0, 0.0, 11, 80.0)
+    return ObjectScene((96, 128), 16, 25.0, (obj,)).write(path)
+
+
+LINE = "V=64,0,64,96"
+OBJ_OPTS = dict(method="dis-ultrafast", min_area=50.0)
+
+
+def test_objects_and_counts_tables_equal_one_pass(cluster, tmp_path):
+    import json
+
+    import pyarrow.parquet as pq
+
+    from flowdir.video import AnalysisOptions
+    from flowdir.video.pipeline import COUNT_COLUMNS, OBJECT_COLUMNS
+
+    clip = objects_clip(tmp_path / "obj.mp4")
+    junk = tmp_path / "junk.mp4"
+    junk.write_bytes(np.random.default_rng(5).bytes(2000))
+    manifest = tmp_path / "list.csv"  # the line and min_speed as manifest cells
+    manifest.write_text(f'path,line,min_speed\n{clip.name},"{LINE}",1\n')
+    out = tmp_path / "ds"
+    res = batch.run([manifest, junk], out=out, scheduler=cluster, chunk_seconds=0.2, **OBJ_OPTS)
+    s, bad = res.summaries
+    assert s["status"] == "ok" and bad["status"] == "error"
+    assert s["chunks"] == 1 and res.one_pass == [s["video"]]  # tracks need one pass
+    o = AnalysisOptions.parse({**OBJ_OPTS, "line": [LINE], "min_speed": 1})
+    one = analyze_video(
+        clip, o, objects_out=tmp_path / "o.parquet", counts_out=tmp_path / "c.parquet"
+    )
+    want_obj = pq.read_table(tmp_path / "o.parquet").to_pylist()
+    want_cnt = pq.read_table(tmp_path / "c.parquet").to_pylist()
+    assert want_obj and sum(r["count"] for r in want_cnt) == 1  # not an empty comparison
+    got = batch.read(out, "objects").to_pylist()
+    assert {r["video"] for r in got} == {s["video"]}
+    assert [{k: r[k] for k in OBJECT_COLUMNS} for r in got] == want_obj
+    assert {r["path"] for r in got} == {str(clip)}
+    got = batch.read(out, "counts").to_pylist()
+    assert [{k: r[k] for k in COUNT_COLUMNS} for r in got] == want_cnt
+    # the summary: line counts (JSON text), tracks, crossings and still time
+    lines = json.loads(s["lines"])
+    assert [(ln["name"], [c["count"] for c in ln["crossings"]]) for ln in lines] == [
+        (ln["name"], [c["count"] for c in ln["crossings"]]) for ln in one.summary["lines"]
+    ]
+    assert lines[0]["crossings"][0]["flux_px2_s"] > 0
+    assert s["crossings"] == 1 and s["tracks"] == len(one.summary["tracks"]) >= 1
+    assert s["still_s"] == pytest.approx(one.summary["still_s"])
+    (row,) = [r for r in batch.read(out, "summary").to_pylist() if r["video"] == s["video"]]
+    assert json.loads(row["lines"]) == lines and row["tracks"] == s["tracks"]
+    # the failed video: null, and no objects or counts of its own
+    for k in ("still_s", "tracks", "crossings", "lines"):
+        assert bad[k] is None, k
+    assert not (out / "objects" / f"video={bad['video']}").exists()
+    for table in ("objects", "counts"):
+        meta = pq.read_schema(out / table / f"video={s['video']}" / "part-0.parquet").metadata
+        assert meta[b"flowdir.source"] == str(clip).encode()
+        assert meta[b"flowdir.video"] == s["video"].encode()
+        assert meta[b"flowdir.method"] == b"dis-ultrafast"
+    # objects off and no line: other options (a new fingerprint), chunks again, and the
+    # old objects and counts are gone
+    res = batch.run([clip], out=out, scheduler=cluster, chunk_seconds=0.2, objects=False,
+                    **OBJ_OPTS)  # fmt: skip
+    (s2,) = res.summaries
+    assert s2["status"] == "ok" and s2["chunks"] >= 2 and res.one_pass == []
+    assert s2["tracks"] is None and s2["lines"] is None and s2["still_s"] is not None
+    assert not (out / "objects" / f"video={s2['video']}").exists()
+    assert not (out / "counts" / f"video={s2['video']}").exists()
+
+
+def test_cli_batch_has_the_object_options(tmp_path):
+    from click.testing import CliRunner
+
+    from flowdir.cli import cli
+
+    text = CliRunner().invoke(cli, ["batch", "--help"]).output
+    for flag in ("--line", "--min-area", "--min-speed", "--noise-floor", "--no-objects"):
+        assert flag in text, flag
+    res = CliRunner().invoke(
+        cli, ["batch", str(tmp_path / "x.mp4"), "--out", str(tmp_path / "o"), "--line", "V=1,2"]
+    )
+    assert res.exit_code != 0 and "--line" in (res.output + str(res.exception))

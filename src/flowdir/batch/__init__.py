@@ -12,7 +12,8 @@ module only makes every task idempotent:
   renames it; if that file is already there it just reads back its size;
 * a **finish task** stitches a video's chunks in order (renumbering ``pair`` and
   recomputing smoothing, alerts and events with :func:`flowdir.video.replay`, so the
-  result equals one pass), then writes ``rows/``, ``events/`` and last
+  result equals one pass), then writes ``rows/``, ``events/``, ``objects/``,
+  ``counts/`` and last
   ``summary/video=<id>/part-0.parquet``, each atomically. The summary file is the
   video's completion marker: a video whose summary says ``ok`` with the same
   options fingerprint is skipped by the next run.
@@ -25,10 +26,14 @@ The dataset (see docs/batch.md)::
 
     OUT/rows/video=<id>/part-0.parquet      per-pair rows: path + ROW_COLUMNS
     OUT/events/video=<id>/part-0.parquet    alerts: EVENT_COLUMNS
+    OUT/objects/video=<id>/part-0.parquet   tracks per pair: path + OBJECT_COLUMNS (objects on)
+    OUT/counts/video=<id>/part-0.parquet    line counts per time bin: COUNT_COLUMNS (--line)
     OUT/summary/video=<id>/part-0.parquet   one row: SUMMARY_COLUMNS
     OUT/_work/…                             chunks in progress (removed when done)
 
-Read a table with :func:`read` (or ``pyarrow.dataset`` with hive partitioning).
+A video with objects on (the default) or counting lines runs as one chunk: tracks
+cannot span chunks (:func:`flowdir.batch.plan.one_pass`). Read a table with :func:`read`
+(or ``pyarrow.dataset`` with hive partitioning).
 """
 
 from __future__ import annotations

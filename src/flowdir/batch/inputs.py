@@ -44,6 +44,10 @@ MANIFEST_COLUMNS = {
     "roi": "regions `[NAME=]x,y,w,h` (or a polygon), several separated by `|`",
     "expect": "expected direction `90±30` or `NAME:90±30`, several separated by `|`",
     "m_per_px": "metres per pixel (adds m/s and km/h)",
+    "line": "counting lines `NAME=x1,y1,x2,y2` (source pixels, y down), several separated by `|`",
+    "min_area": "least moving area, px² of the source (for a pair to move, and an object)",
+    "min_speed": "objects slower than this are dropped, px/s of the source",
+    "noise_floor": "still below this displacement, px per pair (source pixels)",
 }
 
 
@@ -176,7 +180,8 @@ def read_manifest(
     Each row's cells are read by :meth:`AnalysisOptions.parse` (a bad cell is an
     error naming the file, line and column); ``options`` are the given cells as
     :func:`flowdir.video.analyze_video`'s names (``fps``, ``start``, ``end``,
-    ``regions``, ``expect``, ``m_per_px``); ``expect`` cells get ``alert_after`` (s)
+    ``regions``, ``expect``, ``m_per_px``, ``lines``, ``min_area``, ``min_speed``,
+    ``noise_floor``); ``expect`` cells get ``alert_after`` (s)
     and ``hysteresis`` (°).
     """
     base = Path(path).resolve().parent
@@ -207,7 +212,7 @@ def read_manifest(
                 raise FlowdirError(f"{where}: the path is empty")
             p = p if os.path.isabs(p) else str(base / p)
             cells = {k: v for k, v in cells.items() if v}
-            for name in ("roi", "expect"):
+            for name in ("roi", "expect", "line"):
                 if name in cells:
                     cells[name] = [t.strip() for t in cells[name].split("|")]
             opts = _row_options(where, cells, alert_after, hysteresis)
@@ -231,9 +236,11 @@ def _row_options(
     texts = row.pop("expect") if scoped else None
     try:
         o = AnalysisOptions.parse({**row, **timing})
-        opts = {k: getattr(o, k) for k in row if k != "roi"}
+        opts = {k: getattr(o, k) for k in row if k not in ("roi", "line")}
         if "roi" in row:
             opts["regions"] = o.regions
+        if "line" in row:
+            opts["lines"] = o.lines
         if scoped:
             opts["expect"] = parse_expect(texts, min_duration=alert_after, hysteresis=hysteresis)
     except OptionError as exc:

@@ -33,10 +33,17 @@ class Job:
         return cls(vid, path, dict(options), _hash(vid, checked.to_dict())[:16])
 
 
+def one_pass(job: Job) -> bool:
+    """Whether ``job`` must run as one chunk: tracks (objects on, the default) and line
+    counts follow objects from pair to pair, which chunks analysed apart cannot."""
+    return bool(job.options.get("objects", True) or job.options.get("lines"))
+
+
 def _plan(
     job: Job, probe: dict[str, Any], chunk_seconds: float | None
 ) -> list[tuple[float | None, float | None]]:
-    """Time ranges ``[start, end)`` that tile the video's range, each ≥ ``chunk_seconds``.
+    """Time ranges ``[start, end)`` that tile the video's range, each ≥ ``chunk_seconds``;
+    one range for a job that needs :func:`one_pass`.
 
     Boundaries fall half a frame before a kept frame (one every ``step`` frames,
     counted from the range's first frame), so every chunk starts on the frame one
@@ -47,7 +54,7 @@ def _plan(
     start, end = job.options.get("start"), job.options.get("end")
     fps, duration = probe.get("fps"), probe.get("duration")
     stop = end if end is not None else duration
-    if not chunk_seconds or not fps or stop is None:
+    if not chunk_seconds or not fps or stop is None or one_pass(job):
         return [(start, end)]
     step = int(job.options.get("step", 1))
     first = max(0, math.ceil((start or 0.0) * fps - 1e-6))

@@ -23,7 +23,7 @@ from typing import Any
 from ..motion import FlowdirError
 from ..video.options import FIELDS, AnalysisOptions, resolve
 from .inputs import find_inputs
-from .plan import Job, _plan
+from .plan import Job, _plan, one_pass
 from .store import SUMMARY_COLUMNS, _done, _existing, _metadata, _remove, _workdir, _write
 from .tasks import TOPIC, _chunk_task, _finish_task, _probe, _summarize
 
@@ -46,7 +46,9 @@ class BatchResult:
     ``computed``/``skipped``: video ids analysed by this run / found complete;
     ``resumed``: those of ``computed`` that reused chunks of an earlier run;
     ``chunks_run`` and ``chunks_reused``: chunk tasks that computed / found their file
-    from before; ``pairs_reused``: the pairs of those reused chunks.
+    from before; ``pairs_reused``: the pairs of those reused chunks; ``one_pass``: the
+    videos run as one chunk although ``chunk_seconds`` was given (tracks and line
+    counts need one pass: objects on, or counting lines).
     """
 
     out: Path
@@ -57,6 +59,7 @@ class BatchResult:
     chunks_run: int = 0
     chunks_reused: int = 0
     pairs_reused: int = 0
+    one_pass: list[str] = field(default_factory=list)
     dashboard: str | None = None
     seconds: float = 0.0
 
@@ -103,6 +106,8 @@ def run(
     chunk_seconds : float, optional
         Split each video into time chunks at least this long, analysed in parallel
         and stitched (the result equals one pass). Default: one task per video.
+        A video with objects on (the default) or counting lines is one chunk all the
+        same (``BatchResult.one_pass``): tracks cannot span chunks.
     options : AnalysisOptions, optional
         How every video is analysed (as for :func:`flowdir.video.analyze_video`);
         ``fps`` is the frame rate of image sequences, ``alert_after`` and
@@ -283,6 +288,8 @@ def _compute(
             elif probe.get("duration") and probe.get("fps"):
                 pairs_total += int(probe["duration"] * probe["fps"] / step)
             plan = _plan(job, probe, chunk_seconds)
+            if chunk_seconds and one_pass(job):
+                result.one_pass.append(job.video)
             work = str(_workdir(out, job, plan))
             chunks = [
                 client.submit(

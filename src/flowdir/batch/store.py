@@ -13,6 +13,7 @@ from typing import Any
 from .._results import write_rows
 from ..motion import FlowdirError
 from ..video import ROW_COLUMNS
+from ..video.pipeline import COUNT_COLUMNS, OBJECT_COLUMNS
 from .inputs import _hash
 from .plan import Job
 
@@ -32,7 +33,11 @@ SUMMARY_COLUMNS = (
     "speed_p90",
     "speed_unit",
     "moving_share",
+    "still_s",
     "alerts",
+    "tracks",
+    "crossings",
+    "lines",
     "reference",
     "method",
     "speed_m_s",
@@ -44,6 +49,12 @@ SUMMARY_COLUMNS = (
 )
 
 ROW_FILE_COLUMNS = ("path", *ROW_COLUMNS)
+#: The objects table: one row per confirmed track's detection per pair.
+OBJECT_FILE_COLUMNS = ("path", *OBJECT_COLUMNS)
+#: The counts table: per line, heading and time bin.
+COUNT_FILE_COLUMNS = tuple(COUNT_COLUMNS)
+#: Every per-video table, the summary (the completion marker) last.
+TABLES = ("rows", "events", "objects", "counts", "summary")
 _PART = "part-0.parquet"
 
 
@@ -96,7 +107,7 @@ def _metadata(job: Job, speed_unit: str = "px/s") -> dict[str, str]:
     return meta
 
 
-def _remove(out: Path, vid: str, tables: Sequence[str] = ("rows", "events", "summary")) -> None:
+def _remove(out: Path, vid: str, tables: Sequence[str] = TABLES) -> None:
     for table in tables:  # the summary (the completion marker) last
         shutil.rmtree(out / table / f"video={vid}", ignore_errors=True)
 
@@ -122,14 +133,16 @@ def _done(out: Path, job: Job) -> dict[str, Any] | None:
 def read(out: str | Path, table: str = "rows") -> Any:
     """One table of a batch dataset as a ``pyarrow.Table``, with the ``video`` column.
 
-    ``table`` is ``"rows"``, ``"events"`` or ``"summary"``. The same as
-    ``pyarrow.dataset.dataset(OUT/table, partitioning=hive with video: string)``.
+    ``table`` is ``"rows"``, ``"events"``, ``"objects"``, ``"counts"`` or
+    ``"summary"``. The same as ``pyarrow.dataset.dataset(OUT/table, partitioning=hive
+    with video: string)``. ``objects`` and ``counts`` exist once a video was analysed
+    with objects on (the default) / with counting lines.
     """
     import pyarrow as pa
     import pyarrow.dataset as ds
 
-    if table not in ("rows", "events", "summary"):
-        raise FlowdirError(f"table must be rows, events or summary; got {table!r}")
+    if table not in TABLES:
+        raise FlowdirError(f"table must be one of {', '.join(TABLES)}; got {table!r}")
     folder = Path(out) / table
     if not folder.is_dir():
         raise FlowdirError(f"{folder}: no such table (not a flowdir batch dataset?)")

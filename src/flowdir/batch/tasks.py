@@ -3,6 +3,7 @@ video (stitch its chunks, replay, write its tables); each idempotent."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
@@ -14,7 +15,16 @@ from .._results import write_rows
 from ..motion import FlowdirError
 from ..video import EVENT_COLUMNS, ROW_COLUMNS
 from .plan import Job
-from .store import ROW_FILE_COLUMNS, SUMMARY_COLUMNS, _done, _metadata, _remove, _write
+from .store import (
+    COUNT_FILE_COLUMNS,
+    OBJECT_FILE_COLUMNS,
+    ROW_FILE_COLUMNS,
+    SUMMARY_COLUMNS,
+    _done,
+    _metadata,
+    _remove,
+    _write,
+)
 
 #: Dask event topic: chunk tasks log ``{"video", "chunk", "pairs"}`` as they go and
 #: ``{"start": True, "pid"}`` when they begin computing (``client.get_events(TOPIC)``).
@@ -101,11 +111,25 @@ def _chunk_task(
     options = dict(job.options)
     m_per_px = options.pop("m_per_px", None)
     options.update(start=start, end=end)
+    # tracks and line counts (such a video is one chunk: plan.one_pass) go to files
+    # beside the chunk's, written before it: a chunk file on disk means they are too
+    path.parent.mkdir(parents=True, exist_ok=True)
+    files = {}
+    if options.get("objects", True):
+        files["objects_out"] = path.with_name(f"objects-{k:05d}.parquet")
+    if options.get("lines"):
+        files["counts_out"] = path.with_name(f"counts-{k:05d}.parquet")
     t0 = time.perf_counter()
     try:
         # one pair at a time: the cluster runs one such process per core
         res = analyze_video(
-            job.path, keep_rows=True, progress=progress, m_per_px=m_per_px, workers=1, **options
+            job.path,
+            keep_rows=True,
+            progress=progress,
+            m_per_px=m_per_px,
+            workers=1,
+            **files,
+            **options,
         )
     except FlowdirError as exc:
         return {"k": k, "error": str(exc)}
@@ -113,7 +137,7 @@ def _chunk_task(
         return {"k": k, "error": f"{job.path}: {type(exc).__name__}: {exc}"}
     seconds = time.perf_counter() - t0
     pairs = res.summary["pairs"]
-    path.parent.mkdir(parents=True, exist_ok=True)
+    s = res.summary
     write_rows(
         path,
         res.rows,
@@ -122,6 +146,10 @@ def _chunk_task(
             "flowdir.pairs": str(pairs),
             "flowdir.problem": res.problem or "",
             "flowdir.seconds": repr(seconds),
+            # what the rows do not hold: the summary's still time, lines and tracks
+            "flowdir.still_s": repr(float(s.get("still_s") or 0.0)),
+            "flowdir.lines": json.dumps(_lines(s)),
+            "flowdir.tracks": str(len(s.get("tracks") or [])),
         },
     )
     _report({"video": job.video, "chunk": k, "pairs": pairs})
@@ -139,6 +167,9 @@ def _finish_task(job: Job, workdir: str, out: str, *chunks: dict[str, Any]) -> d
     if done is not None:  # another run (or a first run of this task) finished it
         return done
     rows: list[dict[str, Any]] = []
+    objects: list[dict[str, Any]] | None = None
+    counts: list[dict[str, Any]] | None = None
+    extra: list[dict[bytes, bytes]] = []
     errors = []
     offset = 0
     for c in sorted(chunks, key=lambda c: c["k"]):
@@ -153,7 +184,19 @@ def _finish_task(job: Job, workdir: str, out: str, *chunks: dict[str, Any]) -> d
         if c.get("problem"):
             errors.append(c["problem"])
         try:
-            part = pq.read_table(Path(workdir) / f"chunk-{c['k']:05d}.parquet").to_pylist()
+            table = pq.read_table(Path(workdir) / f"chunk-{c['k']:05d}.parquet")
+            part = table.to_pylist()
+            extra.append(table.schema.metadata or {})
+            # objects and counts: only a one-chunk video has them (plan.one_pass)
+            obj = Path(workdir) / f"objects-{c['k']:05d}.parquet"
+            if obj.exists():
+                objects = [
+                    {**r, "path": job.path, "pair": r["pair"] + offset}
+                    for r in pq.read_table(obj).to_pylist()
+                ]
+            cnt = Path(workdir) / f"counts-{c['k']:05d}.parquet"
+            if cnt.exists():
+                counts = pq.read_table(cnt).to_pylist()
         except FileNotFoundError:
             # a twin of this task (Dask ran it twice, or another run on the same OUT)
             # finished the video and removed the chunks: its result stands
@@ -174,6 +217,8 @@ def _finish_task(job: Job, workdir: str, out: str, *chunks: dict[str, Any]) -> d
         compensate=o.get("compensate", False),
     )
     summary = _summarize(job, rows, events)
+    if rows:
+        summary.update(_objects_summary(extra, job))
     summary.update(
         status="error" if errors else "ok",
         error="; ".join(dict.fromkeys(errors)) or None,
@@ -193,6 +238,14 @@ def _finish_task(job: Job, workdir: str, out: str, *chunks: dict[str, Any]) -> d
     else:
         _remove(out_, job.video, ("rows",))
     _write(out_, "events", job.video, events, EVENT_COLUMNS, meta)
+    for table, got, cols in (
+        ("objects", objects, OBJECT_FILE_COLUMNS),
+        ("counts", counts, COUNT_FILE_COLUMNS),
+    ):
+        if got is not None:
+            _write(out_, table, job.video, got, cols, meta)
+        else:  # not asked for (now): no table from earlier options either
+            _remove(out_, job.video, (table,))
     _write(out_, "summary", job.video, [summary], SUMMARY_COLUMNS, meta)
     # only this plan's chunks: another run's (another chunk plan) are its own
     shutil.rmtree(workdir, ignore_errors=True)
@@ -201,6 +254,41 @@ def _finish_task(job: Job, workdir: str, out: str, *chunks: dict[str, Any]) -> d
     except OSError:
         pass
     return {"video": job.video, **summary}
+
+
+def _lines(s: dict[str, Any]) -> list[dict[str, Any]]:
+    """The summary's lines with each heading's flux (px²/s) beside its count."""
+    flux = {f["name"]: f["headings"] for f in s.get("flux") or []}
+    out = []
+    for ln in s.get("lines") or []:
+        fl = flux.get(ln["name"]) or [{}] * len(ln["crossings"])
+        out.append(
+            {
+                **ln,
+                "crossings": [
+                    {**c, "flux_px2_s": f.get("px2_per_s")}
+                    for c, f in zip(ln["crossings"], fl, strict=False)
+                ],
+            }
+        )
+    return out
+
+
+def _objects_summary(metas: list[dict[bytes, bytes]], job: Job) -> dict[str, Any]:
+    """still_s (summed over chunks), tracks, crossings and lines (JSON text) from the
+    chunks' metadata; tracks and lines only where the video was one chunk."""
+    still = sum(float(m.get(b"flowdir.still_s", b"0")) for m in metas)
+    objects_on = bool(job.options.get("objects", True))
+    one = len(metas) == 1
+    lines = json.loads(metas[0].get(b"flowdir.lines", b"[]")) if one else []
+    return {
+        "still_s": still,
+        "tracks": int(metas[0].get(b"flowdir.tracks", b"0")) if one and objects_on else None,
+        "crossings": sum(c["count"] for ln in lines for c in ln["crossings"])
+        if lines and objects_on
+        else None,
+        "lines": json.dumps(lines) if lines else None,
+    }
 
 
 def _summarize(job: Job, rows: list[dict[str, Any]], events: list[dict[str, Any]]) -> dict:
@@ -231,6 +319,7 @@ def _summarize(job: Job, rows: list[dict[str, Any]], events: list[dict[str, Any]
         speed_km_h=None if m is None else s["speed"] * m * 3.6,
         fingerprint=job.fingerprint,
     )
+    s.update(still_s=None, tracks=None, crossings=None, lines=None)  # from the chunks
     if not frame:  # nothing analysed: no statistics (null, not 0, so averages stay right)
         s.update({k: None for k in _NO_STATS})
     return s
@@ -245,7 +334,11 @@ _NO_STATS = (
     "speed",
     "speed_p90",
     "moving_share",
+    "still_s",
     "alerts",
+    "tracks",
+    "crossings",
+    "lines",
     "speed_m_s",
     "speed_km_h",
     *(f"sector_{k}" for k in ("N", "NE", "E", "SE", "S", "SW", "W", "NW")),

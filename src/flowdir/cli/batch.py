@@ -8,7 +8,7 @@ from typing import Any
 
 import click
 
-from .common import _analysis_options, _fmt, _video_options, cli
+from .common import _analysis_options, _fmt, _object_options, _video_options, cli
 
 
 @cli.command()
@@ -17,7 +17,7 @@ from .common import _analysis_options, _fmt, _video_options, cli
     "--out",
     required=True,
     type=click.Path(file_okay=False),
-    help="Dataset folder (Parquet: rows/, events/, summary/). Re-run to resume.",
+    help="Dataset folder (Parquet: rows/, events/, objects/, counts/, summary/). Re-run to resume.",
 )
 @click.option("--scheduler", metavar="ADDRESS", help="A running Dask cluster: tcp://host:8786.")
 @click.option("--workers", type=int, help="Local worker processes [default: one per core].")
@@ -31,6 +31,7 @@ from .common import _analysis_options, _fmt, _video_options, cli
 )
 @click.option("--fps", type=float, help="Frame rate of image folders (each is one sequence).")
 @_analysis_options
+@_object_options
 @click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
 @click.option("--quiet", is_flag=True, help="No progress bar or dashboard link.")
 def batch(
@@ -54,6 +55,12 @@ def batch(
     smooth: int,
     m_per_px: float | None,
     calibrate: str | None,
+    noise_floor: float | None,
+    min_area: float,
+    min_speed: float,
+    lines: tuple[str, ...],
+    no_objects: bool,
+    count_bin: float,
     as_json: bool,
     quiet: bool,
 ) -> None:
@@ -63,8 +70,13 @@ def batch(
     CSVs with per-video options (see docs/batch.md). Exit code 1 when some videos
     failed (their summary rows say why), 2 for a bad command line.
 
+    Objects (tracks; on unless --no-objects) and --line counts go to the objects/
+    and counts/ tables; such a video runs as one chunk whatever --chunk-seconds
+    (tracks cannot span chunks).
+
     \b
     Example:  flowdir batch clips/ --out dataset --expect 0±45 --chunk-seconds 60
+    Objects:  flowdir batch clips/ --out dataset --line L1=0,216,767,216
     """
     from .. import batch as batch_mod
 
@@ -161,6 +173,10 @@ def _print_batch(result: Any) -> None:
             )
             if s["alerts"] is not None:
                 what += f", {s['alerts']} alert{'s' * (s['alerts'] != 1)}"
+            if s.get("tracks") is not None:
+                what += f", {s['tracks']} track{'s' * (s['tracks'] != 1)}"
+            if s.get("crossings") is not None:
+                what += f", {s['crossings']} crossing{'s' * (s['crossings'] != 1)}"
         else:
             what = s["error"] or ""
         rows.append((s["video"], s["status"], str(s["pairs"] or 0), what))
@@ -171,8 +187,12 @@ def _print_batch(result: Any) -> None:
     resumed = len(getattr(result, "resumed", ()))
     reused = getattr(result, "chunks_reused", 0)
     more = f", {resumed} resumed ({reused} chunk{'s' * (reused != 1)} reused)" if resumed else ""
+    whole = len(getattr(result, "one_pass", ()))
+    if whole:  # --chunk-seconds given, but tracks and line counts need one pass
+        more += f", {whole} in one chunk (objects or lines need one pass; --no-objects to chunk)"
+    tables = "rows/, events/, objects/, counts/, summary/"
     click.echo(
         f"{n} video{'s' * (n != 1)}: {len(result.computed) - resumed} analysed now{more}, "
         f"{len(result.skipped)} already done, {len(result.failed)} failed; "
-        f"{result.pairs} pairs in {result.seconds:.1f} s → {result.out} (rows/, events/, summary/)"
+        f"{result.pairs} pairs in {result.seconds:.1f} s → {result.out} ({tables})"
     )
