@@ -192,3 +192,18 @@ def test_bad_inputs_raise():
         motion_mask(a, a, flow, camera="zoom")
     with pytest.raises(FlowdirError):
         motion_mask(a, a, np.zeros((10, 10, 2)))
+
+
+def test_reduced_frames_are_reused_but_never_stale():
+    # a frame is the second of one pair and the first of the next: its pyrDown is
+    # cached by identity, and a buffer refilled in place is reduced again
+    from flowdir.moving import _down, _down_cached
+
+    rng = np.random.default_rng(5)
+    buf = rng.integers(0, 255, (96, 128), dtype=np.uint8)
+    first = _down_cached(buf, 2)
+    assert _down_cached(buf, 2) is first
+    buf[40:50, 60:70] = 255 - buf[40:50, 60:70]  # refilled in place
+    again = _down_cached(buf, 2)
+    assert again is not first
+    np.testing.assert_array_equal(again, _down(buf, 2))

@@ -223,8 +223,12 @@ class FlowField:
             )
         if cam is None:
             return FlowStats(**{**out.__dict__, "camera": None, "objects": None})
-        cx, cy = cam.flow(dx.shape, step=k)
-        objects = _stats(dx - cx, dy - cy, sel, n_region, floor, self.dt, reference, units, mov, k)
+        if mov is not None and not mov.any():
+            ox, oy = dx, dy  # nothing moves: the camera's flow is never read
+        else:
+            cx, cy = cam.flow(dx.shape, step=k)
+            ox, oy = dx - cx, dy - cy
+        objects = _stats(ox, oy, sel, n_region, floor, self.dt, reference, units, mov, k)
         if objects.moving_area < min_area:
             objects = objects.still()
         return FlowStats(**{**out.__dict__, "camera": cam, "objects": objects})
@@ -785,15 +789,23 @@ def _stats(
 ) -> FlowStats:
     # the magnitude-weighted mean direction is that of the summed displacement, so
     # the per-pixel work is one hypot, one comparison and a few sums
-    x, y = (dx.ravel(), dy.ravel()) if sel is None else (dx[sel], dy[sel])
-    length = np.hypot(x, y)
     if moving is None:
+        x, y = (dx.ravel(), dy.ravel()) if sel is None else (dx[sel], dy[sel])
+        n_px = int(x.size)
+        length = np.hypot(x, y)
         mov = length > floor
+        lm, xm, ym = length[mov], x[mov], y[mov]
     else:
-        mov = (moving.ravel() if sel is None else moving[sel]) & (length > 0)
-    lm = length[mov]
-    sx = float(x[mov].sum(dtype=np.float64))
-    sy = float(y[mov].sum(dtype=np.float64))
+        # only the moving pixels are read: a still pair (nothing moves) costs nothing
+        m = moving if sel is None else moving & sel
+        n_px = int(dx.size if sel is None else np.count_nonzero(sel))
+        xm, ym = dx[m], dy[m]
+        lm = np.hypot(xm, ym)
+        nz = lm > 0
+        if not nz.all():
+            lm, xm, ym = lm[nz], xm[nz], ym[nz]
+    sx = float(xm.sum(dtype=np.float64))
+    sy = float(ym.sum(dtype=np.float64))
     total = float(lm.sum(dtype=np.float64))
     mean = circular.from_sums(sx, sy, total, int(lm.size), reference=reference, units=units)
     if lm.size:
@@ -805,7 +817,6 @@ def _stats(
         p10 = p50 = p90 = smean = 0.0
     direction, share1, d2, share2 = mean.direction, (1.0 if lm.size else math.nan), math.nan, 0.0
     if lm.size >= 8 and mean.coherence < 0.9:  # a tight single stream needs no modes
-        xm, ym = x[mov], y[mov]
         every = max(1, lm.size // 4000)
         ang = motion.direction(xm[::every], ym[::every], reference=reference, units=units)
         ms = circular.modes(ang, weights=lm[::every], reference=reference, units=units)
@@ -823,10 +834,10 @@ def _stats(
         speed_unit="px/frame" if dt is None else "px/s",
         mean_dx=sx / lm.size if lm.size else 0.0,
         mean_dy=sy / lm.size if lm.size else 0.0,
-        moving_fraction=float(lm.size / x.size) if x.size else 0.0,
-        valid_fraction=x.size / n_region if n_region else 0.0,
+        moving_fraction=float(lm.size / n_px) if n_px else 0.0,
+        valid_fraction=n_px / n_region if n_region else 0.0,
         noise_floor=floor,
-        pixels=int(x.size),
+        pixels=n_px,
         reference=motion._reference(reference).name,
         units=units,
         moving_area=float(lm.size * sample * sample),

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -125,12 +126,50 @@ def _down(img: NDArray, step: int) -> NDArray[np.float32]:
     return img.astype(np.float32, copy=False)
 
 
+_REDUCED: dict[tuple[int, int, tuple[int, ...]], tuple[NDArray, NDArray, NDArray]] = {}
+_REDUCED_LOCK = threading.Lock()
+_REDUCED_SIZE = 6
+
+
+def _down_cached(img: NDArray, step: int) -> NDArray[np.float32]:
+    """:func:`_down` of a uint8 frame, reused across pairs: a video frame is the second
+    frame of pair k and the first of pair k + 1. Keyed by the array's identity, step
+    and shape; the entry keeps the array (its id cannot be reused while cached) and a
+    copy of its pixels, so a buffer refilled in place is recomputed, never stale."""
+    if img.dtype != np.uint8 or step == 1 or not img.flags.c_contiguous:
+        return _down(img, step)
+    key = (id(img), step, img.shape)
+    with _REDUCED_LOCK:
+        hit = _REDUCED.get(key)
+    if hit is not None and hit[0] is img and cv2.norm(img, hit[1], cv2.NORM_INF) == 0:
+        return hit[2]
+    out = _down(img, step)
+    out.flags.writeable = False
+    with _REDUCED_LOCK:
+        _REDUCED[key] = (img, img.copy(), out)
+        while len(_REDUCED) > _REDUCED_SIZE:
+            del _REDUCED[next(iter(_REDUCED))]
+    return out
+
+
 @functools.lru_cache(maxsize=8)
 def _base(h: int, w: int, k: int = 1) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Cell coordinates of every k-th cell of an h × w grid (read-only, cached)."""
     x, y = np.meshgrid(np.arange(0, w, k, dtype=np.float32), np.arange(0, h, k, dtype=np.float32))
     x.flags.writeable = y.flags.writeable = False
     return x, y
+
+
+def _dot(a: NDArray, b: NDArray) -> float:
+    """a · b of two 1-D vectors in float64, without BLAS: OpenBLAS splits a dot of
+    ≥ 10⁴ elements over its threads, and on a loaded machine a 20 µs product then
+    costs milliseconds (more than the rest of a pair's camera decision)."""
+    return float(np.einsum("i,i->", a, b, dtype=np.float64))
+
+
+def _gram(j: NDArray[np.float64], r: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    """(jᵀ j, jᵀ r) of a tall Jacobian, single-threaded (OpenCV, einsum: no BLAS)."""
+    return cv2.mulTransposed(j, True), np.einsum("ij,i->j", j, r)
 
 
 def _trimmed_sigma(d: NDArray[np.float32]) -> float:
@@ -202,13 +241,13 @@ def _translation(
         r -= np.float32(r.mean())  # an offset change is no motion
         keep = np.abs(r) <= max(3.0 * _trimmed_sigma(r), 1.0)  # movers out
         ak, bk, rk = a[keep], b[keep], r[keep]
-        m = np.array([[ak @ ak, ak @ bk], [ak @ bk, bk @ bk]], np.float64)
+        m = np.array([[_dot(ak, ak), _dot(ak, bk)], [_dot(ak, bk), _dot(bk, bk)]], np.float64)
         if m[0, 0] + m[1, 1] < 1.0:
             break
         if np.linalg.cond(m) > 1e6:
             break
         # wf(x + δ) ≈ wf + ∇f·δ, and ∇wf ≈ ∇f0 for small residual motion
-        dx, dy = np.linalg.solve(m, -np.array([ak @ rk, bk @ rk], np.float64))
+        dx, dy = np.linalg.solve(m, -np.array([_dot(ak, rk), _dot(bk, rk)], np.float64))
         tx, ty = tx + float(dx), ty + float(dy)
         if abs(dx) + abs(dy) < 0.01:
             break
@@ -275,8 +314,16 @@ def _flow_grid(
         dx, dy, valid = arr[..., 0], arr[..., 1], None
     h, w = shape
     sl = (slice(0, h * step, step), slice(0, w * step, step))
-    gx = np.ascontiguousarray(dx[sl], np.float32) / step
-    gy = np.ascontiguousarray(dy[sl], np.float32) / step
+    if step > 1 and np.shape(dx) == (h * step, w * step):
+        # every step-th pixel: INTER_NEAREST at an integer ratio reads pixel step·j
+        # exactly, 5× faster than numpy's strided copy
+        gx = cv2.resize(np.asarray(dx, np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+        gy = cv2.resize(np.asarray(dy, np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+        gx *= np.float32(1 / step)  # 1/2, 1/4: exact, as the division
+        gy *= np.float32(1 / step)
+    else:
+        gx = np.ascontiguousarray(dx[sl], np.float32) / step
+        gy = np.ascontiguousarray(dy[sl], np.float32) / step
     if gx.shape != (h, w):
         raise FlowdirError(f"flow of shape {np.shape(dx)} does not fit the frames")
     return gx, gy, None if valid is None else np.asarray(valid)[sl]
@@ -633,8 +680,8 @@ def _sway(
     m = np.zeros((2, 3))
     inner = (slice(2, h - 2, k), slice(2, w - 2, k))
     sel = keep[inner]
-    a = ((f0[2:-2, 3:-1] - f0[2:-2, 1:-3]) * np.float32(0.5))[::k, ::k][sel]
-    b = ((f0[3:-1, 2:-2] - f0[1:-3, 2:-2]) * np.float32(0.5))[::k, ::k][sel]
+    a = ((f0[2:-2:k, 3:-1:k] - f0[2:-2:k, 1:-3:k]) * np.float32(0.5))[sel]
+    b = ((f0[3:-1:k, 2:-2:k] - f0[1:-3:k, 2:-2:k]) * np.float32(0.5))[sel]
     if a.size < 24:
         return m
     m[0, 2] = float(np.median(fx[inner][sel]))
@@ -659,11 +706,10 @@ def _sway(
         r = wf - ref
         r -= np.float32(np.median(r))
         ok = np.abs(r) <= max(3.0 * _trimmed_sigma(r), 1.0)
-        jk = jac[ok]
-        hm = jk.T @ jk
+        hm, jr = _gram(jac[ok], r[ok].astype(np.float64))
         if np.trace(hm) < 1.0 or np.linalg.cond(hm) > 1e8:
             break
-        d = np.linalg.solve(hm, -(jk.T @ r[ok].astype(np.float64)))
+        d = np.linalg.solve(hm, -jr)
         p += d
         if abs(d[0]) + abs(d[3]) < 0.01:
             break
@@ -697,9 +743,10 @@ def _expansion(
     mag = np.hypot(u, v)
     nx, ny = -v / mag, u / mag
     wgt = mag
-    a = np.array([[wgt @ (nx * nx), wgt @ (nx * ny)], [wgt @ (nx * ny), wgt @ (ny * ny)]])
+    wx, wy = wgt * nx, wgt * ny
+    a = np.array([[_dot(wx, nx), _dot(wx, ny)], [_dot(wx, ny), _dot(wy, ny)]])
     c = nx * xs + ny * ys
-    rhs = np.array([wgt @ (nx * c), wgt @ (ny * c)])
+    rhs = np.array([_dot(wx, c), _dot(wy, c)])
     ev = np.linalg.eigvalsh(a)
     if ev[0] < 0.05 * ev[1]:
         return None
@@ -711,8 +758,9 @@ def _expansion(
     ok = rr > 2
     cos = (u * rx + v * ry)[ok] / (mag[ok] * rr[ok])
     wm = mag[ok]
-    out = float(wm @ (cos > 0.866)) / float(wm.sum())
-    inw = float(wm @ (cos < -0.866)) / float(wm.sum())
+    tot = float(wm.sum())
+    out = float(wm[cos > 0.866].sum()) / tot
+    inw = float(wm[cos < -0.866].sum()) / tot
     octant = ((np.arctan2(ry[ok], rx[ok]) + np.pi) / (np.pi / 4)).astype(int) % 8
     cover = np.bincount(octant, minlength=8) >= max(3, 0.02 * octant.size)
     if cover.sum() < 4:
@@ -841,7 +889,7 @@ def scene_motion(
     g0, g1 = _gray("frame0", frame0), _gray("frame1", frame1)
     if g0.shape != g1.shape:
         raise FlowdirError(f"frames differ in size: {g0.shape} vs {g1.shape}")
-    f0, f1 = _down(g0, step), _down(g1, step)
+    f0, f1 = _down_cached(g0, step), _down_cached(g1, step)
     h, w = f0.shape
     fx, fy, valid = _flow_grid(flow, (h, w), step)
     dt = flow.dt if isinstance(flow, FlowField) else None
@@ -918,6 +966,8 @@ def scene_motion(
         )
         null: Any = cam
     else:
+        # (every 3rd cell: sampling the sway sparser, every 4th, left 131 moving cells
+        # on a still car-park pair)
         m = _sway(f0, f1, fx, fy, near)
         cam = _camera_from(
             m, step, g0.shape, "still", ambiguous=bool(ambiguous), background_share=share
