@@ -148,9 +148,7 @@ def main() -> None:
                 cases.append((f"real {name.split('-')[0]}@{start:g}s", real(p, start)))
 
     cols = ["pair", "fast", "mask", "old", "new", "old×fast", "new×fast", "new/old", "kinds"]
-    print(
-        f"(ms CPU (process_time, cv2 on 1 thread) per 640×480 pair, median of {args.runs}; old = {args.old})"
-    )
+    print(f"(ms CPU per 640×480 pair, cv2 on 1 thread, median of {args.runs}; old = {args.old})")
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
     for name, frames in cases:
