@@ -15,7 +15,15 @@ The main entry points, imported on first use (so the calculator starts fast):
 
 from __future__ import annotations
 
+import os
 from typing import Any
+
+# flowdir's per-pair work has only small vector products (a few 10 000 elements), which
+# OpenBLAS splits over its own threads; beside the pipeline's threads those contend for
+# the cores: a 19 000-element dot product took 6.6 ms instead of 39 µs on a loaded
+# 2-core machine. One BLAS thread, unless the user chose otherwise; it has to be set
+# before numpy loads OpenBLAS, so here (a program that imported numpy first keeps its own).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from .motion import FlowdirError, compute
 
