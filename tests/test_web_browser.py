@@ -433,7 +433,7 @@ def test_analyse_the_sample_clip(analyze, server, tmp_path):
     # downloads: each link answers; the CSV one downloads the rows
     links = {a.get_attribute("data-kind"): a.get_attribute("href")
              for a in page.locator("#download-list a").all()}  # fmt: skip
-    assert set(links) == {"csv", "json", "video", "timeline"}
+    assert set(links) == {"csv", "json", "video", "timeline", "objects"}  # objects: on by default
     types = {"json": "application/json", "video": "video/mp4", "timeline": "image/png"}
     for kind, href in links.items():
         r = page.request.get(server + href)

@@ -323,3 +323,64 @@ def test_non_finite_options_are_refused_before_a_job_exists(client, text, field)
     r = client.post("/api/v1/jobs", data={"upload": "sample", "options": text})
     assert r.status_code == 422 and r.json()["field"] == field, r.text
     assert client.get("/api/v1/jobs").json()["jobs"] == []
+
+
+# --- moving objects and counting lines (issue 12) --------------------------------------
+
+
+def objects_clip(path):
+    """96×128, 16 frames: one rectangle going right at 5 px/frame, across x = 64."""
+    from flowdir.objects.synthetic import ObjectScene, SceneObject
+
+    obj = SceneObject(1, "rect", 24, 16, 10, 48, 5.0, 0.0, 11, 80.0)
+    return ObjectScene((96, 128), 16, 25.0, (obj,)).write(path)
+
+
+def test_objects_and_line_counts_in_a_job(client, tmp_path):
+    from flowdir.video import AnalysisOptions, analyze_video
+
+    path = objects_clip(tmp_path / "obj.mp4")
+    up = client.post("/api/v1/uploads", files={"file": ("obj.mp4", path.read_bytes(), "video/mp4")})
+    assert up.status_code == 201, up.text
+    upload = up.json()["id"]
+    opts = {"method": "dis-ultrafast", "line": ["V=64,0,64,96"], "min_area": 50, "annotate": False}
+    job = submit(client, upload=upload, **opts)
+    assert wait_done(client, job["id"])["state"] == "succeeded"
+    res = client.get(f"/api/v1/jobs/{job['id']}/results").json()
+    s = res["summary"]
+    one = analyze_video(
+        path, AnalysisOptions.parse({k: v for k, v in opts.items() if k != "annotate"})
+    )
+    assert s["lines"] == one.summary["lines"]
+    (line,) = s["lines"]
+    assert [c["count"] for c in line["crossings"]] == [1, 0]
+    assert len(s["tracks"]) == len(one.summary["tracks"]) >= 1
+    crossed = [t for t in s["tracks"] if t["crossed"] == ["V"]]
+    assert len(crossed) == 1 and len(crossed[0]["path"]) >= 2 and len(crossed[0]["box"]) == 4
+    assert abs(crossed[0]["direction_deg"]) < 20  # going right
+    assert "still_s" in s
+    # the objects and counts are downloads
+    files = res["files"]
+    assert {"objects.csv", "counts.csv"} <= set(files)
+    rows = list(csv.DictReader(io.StringIO(client.get(files["objects.csv"]).text)))
+    assert rows and {int(r["id"]) for r in rows} == {t["id"] for t in s["tracks"]}
+    counts = list(csv.DictReader(io.StringIO(client.get(files["counts.csv"]).text)))
+    assert sum(int(r["count"]) for r in counts) == 1
+    # a line outside the clip's frame is refused at submit, naming it
+    r = client.post(
+        "/api/v1/jobs",
+        data={"upload": upload, "options": json.dumps({"line": ["far=0,0,500,10"]})},
+    )
+    assert r.status_code == 422 and r.json()["field"] == "options.line", r.text
+    assert "far" in r.json()["message"]
+    r = client.post("/api/v1/jobs", data={"upload": upload, "options": json.dumps({"line": 7})})
+    assert r.status_code == 422 and r.json()["field"] == "options.line", r.text
+
+
+def test_no_objects_writes_no_objects_file(client, tmp_path):
+    path = objects_clip(tmp_path / "obj.mp4")
+    job = submit(client, clip=path, method="dis-ultrafast", objects=False, annotate=False)
+    assert wait_done(client, job["id"])["state"] == "succeeded"
+    res = client.get(f"/api/v1/jobs/{job['id']}/results").json()
+    assert "objects.csv" not in res["files"] and "counts.csv" not in res["files"]
+    assert res["summary"]["tracks"] == []

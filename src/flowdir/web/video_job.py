@@ -3,7 +3,11 @@
 Besides the library's summary, rows and events, a job adds to the summary a
 summary per region (``regions``), the series the page's chart plots
 (``timeline``) and which pair its pictures show (``pictures``: the most active
-one); with ``annotate`` it writes ``annotated.mp4``.
+one); with ``annotate`` it writes ``annotated.mp4``. With objects on (the default)
+it writes ``objects.csv`` (one row per track per pair) and the summary's ``tracks``
+gain the lines each crossed (``crossed``) and their path (``path``: centroids and
+the last box, source pixels); with counting lines it writes ``counts.csv`` (per line,
+heading and time bin) and the summary's ``lines`` hold the counts per heading.
 
 ``timeline.png`` (direction and speed over time) and the pictures of that pair
 (``color.png``, ``arrows.png``, ``rose.png``) are drawn when first asked for
@@ -14,6 +18,7 @@ that only wants numbers never waits for pictures (about 0.3 s and 0.7 s at
 
 from __future__ import annotations
 
+import csv
 import math
 import os
 import threading
@@ -31,6 +36,8 @@ __all__ = ["analyze_video_runner", "chart_series", "deferred_files", "expected_p
            "render_file"]  # fmt: skip
 
 PICTURE_FILES = ("color.png", "arrows.png", "rose.png")
+OBJECTS_FILE = "objects.csv"
+COUNTS_FILE = "counts.csv"
 TIMELINE_FILE = "timeline.png"
 _RENDER = threading.Lock()  # one drawing at a time; the second asker finds it done
 
@@ -127,10 +134,15 @@ def analyze_video_runner(
             progress(0.0, f"pair {done}")
 
     progress(0.0, "starting")
+    outdir.mkdir(parents=True, exist_ok=True)
+    objects_csv = outdir / OBJECTS_FILE if o.objects else None
+    counts_csv = outdir / COUNTS_FILE if o.lines else None
     result = video.analyze_video(
         path,
         o,
         annotate=outdir / "annotated.mp4" if annotate else None,
+        objects_out=objects_csv,
+        counts_out=counts_csv,
         progress=on_pair,
         cancel=cancel,
     )
@@ -153,6 +165,8 @@ def analyze_video_runner(
             events=[e for e in events if e["scope"] == scope],
         )
     summary["regions"] = regions
+    if objects_csv is not None and objects_csv.is_file():
+        summary["tracks"] = _tracks_with_paths(summary.get("tracks") or [], objects_csv)
     summary["timeline"] = {s: chart_series(rows, s, reference) for s in scopes}
     if rows:
         focus = scopes[1] if len(scopes) > 1 and o.regions else "frame"
@@ -161,6 +175,38 @@ def analyze_video_runner(
             k: row[k] for k in ("pair", "t", "dt", "scope", "direction_deg", "speed", "speed_unit")
         }
     return JobResult(summary, rows, events)
+
+
+#: Longest path per track in the summary (its centroids, evenly thinned).
+PATH_POINTS = 60
+
+
+def _tracks_with_paths(tracks: list[dict[str, Any]], objects_csv: Path) -> list[dict[str, Any]]:
+    """The summary's tracks, each with ``crossed`` (the lines it was counted on, in
+    order), ``path`` ([[cx, cy], …], source pixels) and ``box`` (its last [x, y, w, h])."""
+    paths: dict[int, list[list[float]]] = {}
+    boxes: dict[int, list[float]] = {}
+    crossed: dict[int, list[str]] = {}
+    with objects_csv.open(newline="", encoding="utf-8") as f:
+        for r in csv.DictReader(f):
+            try:
+                tid = int(r["id"])
+                paths.setdefault(tid, []).append([float(r["cx"]), float(r["cy"])])
+                boxes[tid] = [float(r[k]) for k in ("x", "y", "w", "h")]
+            except (KeyError, ValueError):
+                continue
+            for name in filter(None, (r.get("crossed") or "").split(";")):
+                if name not in crossed.setdefault(tid, []):
+                    crossed[tid].append(name)
+    out = []
+    for tr in tracks:
+        tid = tr.get("id")
+        pts = paths.get(tid, [])
+        if len(pts) > PATH_POINTS:
+            idx = [round(i * (len(pts) - 1) / (PATH_POINTS - 1)) for i in range(PATH_POINTS)]
+            pts = [pts[i] for i in idx]
+        out.append({**tr, "crossed": crossed.get(tid, []), "path": pts, "box": boxes.get(tid)})
+    return out
 
 
 def deferred_files(result: JobResult) -> tuple[str, ...]:

@@ -12,10 +12,10 @@
     file: "video-file", upload: "video-file", frame0: "image0", frame1: "image1",
     fps: "pair-fps", roi: "roi", expect: "expect", method: "method", reference: "reference",
     start: "start", end: "end", step: "step", smooth: "smooth", m_per_px: "m-per-px",
-    params: "method",
+    params: "method", line: "line",
   };
   const ERROR_BOXES = ["video-file", "image0", "image1", "pair-fps", "roi", "expect", "method",
-    "reference", "start", "end", "step", "smooth", "m-per-px"];
+    "reference", "start", "end", "step", "smooth", "m-per-px", "line"];
   const SAMPLE_TOLERANCE = "30";
   const NUMBER = /^[+-]?(\d+(\.\d*)?|\.\d+)(e[+-]?\d+)?$/i;
 
@@ -27,6 +27,8 @@
     images: [null, null],
     frame: null, // the image the region is drawn on, and its size in frame pixels
     roi: null, // {x, y, w, h} in frame pixels
+    lines: [], // counting lines [{name, x1, y1, x2, y2}] in frame pixels
+    lineMode: false, // a drag on the frame draws a counting line, not the region
     job: null, // {id, events}
     abort: null,
     results: null,
@@ -233,6 +235,7 @@
     const canvas = $("roi-canvas");
     const ctx = canvas.getContext("2d");
     ctx.drawImage(f.img, 0, 0, f.width, f.height);
+    drawLines(ctx, state.lines, f.width / canvas.getBoundingClientRect().width || 1);
     const r = state.roi;
     if (!r) return;
     ctx.save();
@@ -246,6 +249,63 @@
     ctx.strokeStyle = "#fbbf24";
     ctx.strokeRect(r.x, r.y, r.w, r.h);
     ctx.restore();
+  }
+
+  function drawLines(ctx, lines, px) {
+    ctx.save();
+    ctx.lineWidth = 3 * px;
+    ctx.strokeStyle = "#22d3ee";
+    ctx.fillStyle = "#22d3ee";
+    ctx.font = `${Math.round(13 * px)}px sans-serif`;
+    for (const ln of lines) {
+      ctx.beginPath();
+      ctx.moveTo(ln.x1, ln.y1);
+      ctx.lineTo(ln.x2, ln.y2);
+      ctx.stroke();
+      ctx.fillText(ln.name, ln.x1 + 4 * px, ln.y1 + 14 * px);
+    }
+    ctx.restore();
+  }
+
+  const lineText = (ln) => `${ln.name}=${[ln.x1, ln.y1, ln.x2, ln.y2].map((v) => Math.round(v)).join(",")}`;
+
+  function setLine(a, b) {
+    const name = state.lines.length ? state.lines[state.lines.length - 1].name : "line1";
+    const kept = state.lines.slice(0, -1);
+    state.lines = [...kept, { name, x1: a[0], y1: a[1], x2: b[0], y2: b[1] }];
+    $("line").value = state.lines.map(lineText).join("; ");
+    showError("line", "");
+    drawFrame();
+  }
+
+  function readLines() {
+    const text = $("line").value.trim();
+    state.lines = [];
+    if (!text) {
+      showError("line", "");
+      return [];
+    }
+    const out = [];
+    const parts = text.split(";").map((t) => t.trim()).filter(Boolean);
+    for (const [i, part] of parts.entries()) {
+      const m = part.match(/^(?:([^=,;]+)=)?(.*)$/);
+      const name = (m[1] || `line${i + 1}`).trim();
+      const nums = m[2].split(",").map((t) => t.trim());
+      if (nums.length !== 4 || !nums.every((t) => NUMBER.test(t))) {
+        showError("line", "Write a line as NAME=x1,y1,x2,y2: a name and four numbers of pixels");
+        return "bad";
+      }
+      const [x1, y1, x2, y2] = nums.map(Number);
+      const f = state.frame;
+      if (f && [x1, x2].some((v) => v < 0 || v > f.width) || f && [y1, y2].some((v) => v < 0 || v > f.height)) {
+        showError("line", `Line ${name} reaches outside the ${f.width} × ${f.height} px frame`);
+        return "bad";
+      }
+      out.push({ name, x1, y1, x2, y2 });
+    }
+    showError("line", "");
+    state.lines = out;
+    return out;
   }
 
   function framePoint(e) {
@@ -278,11 +338,19 @@
       e.preventDefault();
     });
     canvas.addEventListener("pointermove", (e) => {
-      if (anchor) setRoi(anchor, framePoint(e));
+      if (anchor && state.lineMode) setLine(anchor, framePoint(e));
+      else if (anchor) setRoi(anchor, framePoint(e));
     });
     const finish = (e) => {
       if (!anchor) return;
       const end = framePoint(e);
+      if (state.lineMode) {
+        if (Math.hypot(end[0] - anchor[0], end[1] - anchor[1]) >= 2) setLine(anchor, end);
+        anchor = null;
+        state.lineMode = false;
+        $("line-draw").setAttribute("aria-pressed", "false");
+        return;
+      }
       // a click without a drag clears the region
       if (Math.abs(end[0] - anchor[0]) < 2 && Math.abs(end[1] - anchor[1]) < 2) setRoi(anchor, anchor);
       else setRoi(anchor, end);
@@ -292,6 +360,27 @@
     canvas.addEventListener("pointercancel", () => { anchor = null; });
     $("roi").addEventListener("input", () => {
       readRoi();
+      drawFrame();
+    });
+    $("line").addEventListener("input", () => {
+      readLines();
+      drawFrame();
+    });
+    $("line-draw").addEventListener("click", () => {
+      state.lineMode = !state.lineMode;
+      $("line-draw").setAttribute("aria-pressed", String(state.lineMode));
+      if (state.lineMode && readLines() !== "bad") {
+        // a new line after those typed: its name is the next free lineN
+        let k = state.lines.length + 1;
+        while (state.lines.some((ln) => ln.name === `line${k}`)) k += 1;
+        state.lines.push({ name: `line${k}`, x1: 0, y1: 0, x2: 0, y2: 0 });
+      }
+    });
+    $("line-clear").addEventListener("click", () => {
+      $("line").value = "";
+      state.lineMode = false;
+      $("line-draw").setAttribute("aria-pressed", "false");
+      readLines();
       drawFrame();
     });
     $("roi-clear").addEventListener("click", () => {
@@ -368,11 +457,13 @@
     }
     const scale = Number($("scale").value);
     if (state.roi) {
-      // the region is drawn on the full frame; the analysis sees resized frames
+      // regions and lines are in pixels of the source's frame, whatever the resize
       const r = state.roi;
-      const s = (v) => Math.max(1, Math.round(v * scale));
-      out.roi = `roi=${Math.round(r.x * scale)},${Math.round(r.y * scale)},${s(r.w)},${s(r.h)}`;
+      out.roi = `roi=${r.x},${r.y},${r.w},${r.h}`;
     }
+    const lines = readLines();
+    if (lines === "bad") errors.line = $("line-error").textContent;
+    else if (lines.length) out.line = lines.map(lineText);
     if (scale !== 1) out.scale = scale;
     const fields = [
       ["start", "start", "the start in seconds", { min: 0 }],
@@ -550,6 +641,8 @@
     if (window.Plotly) window.Plotly.purge($("timeline"));
     $("timeline-figure").hidden = true;
     $("alerts").hidden = true;
+    $("objects").hidden = true;
+    $("lines").hidden = true;
     $("downloads").hidden = true;
     for (const id of ["pic-color", "pic-arrows", "pic-rose"]) $(id).removeAttribute("src");
   }
@@ -674,10 +767,14 @@
     problem.hidden = !s.problem;
     problem.textContent = s.problem ? `The video broke off: ${s.problem}. The results before it are shown.` : "";
     let note = `${s.pairs} pairs over ${secs(s.duration_s)} of ${s.source} · method ${s.method}`;
+    if (typeof s.still_s === "number") note += ` · still ${secs(s.still_s)}`;
+    if (s.streams) note += ` · ${s.streams}`;
     if (scope !== "frame") note = `Inside the region. Whole frame: ${deg(s.dominant_direction_deg)}, ${speedText(s)}. ${note}`;
     $("result-note").textContent = note;
     drawTimeline(s.timeline[scope], events, focus.speed_unit);
     alertsTable(events);
+    linesTable(s.lines || [], s.flux || []);
+    objectsTable(s.tracks || [], s.lines || [], s.speed_unit);
     const files = res.files;
     const p = s.pictures;
     showPictures(
@@ -690,6 +787,8 @@
       ["csv", "Rows (CSV)", `/api/v1/jobs/${id}/results?format=csv`, `${stem}-flowdir.csv`],
       ["json", "Everything (JSON)", `/api/v1/jobs/${id}/results`, `${stem}-flowdir.json`],
     ];
+    if (files["objects.csv"]) items.push(["objects", "Moving objects (CSV)", files["objects.csv"], `${stem}-objects.csv`]);
+    if (files["counts.csv"]) items.push(["counts", "Line counts (CSV)", files["counts.csv"], `${stem}-counts.csv`]);
     if (files["annotated.mp4"]) items.push(["video", "Annotated video (MP4)", files["annotated.mp4"], `${stem}-annotated.mp4`]);
     if (files["timeline.png"]) items.push(["timeline", "Timeline (PNG)", files["timeline.png"], `${stem}-timeline.png`]);
     downloads(items);
@@ -707,6 +806,73 @@
       body.append(tr);
     }
     $("alerts").hidden = !events.length;
+  }
+
+  function linesTable(lines, flux) {
+    const body = $("lines-table").querySelector("tbody");
+    body.replaceChildren();
+    for (const ln of lines) {
+      const fl = (flux.find((f) => f.name === ln.name) || {}).headings || [];
+      ln.crossings.forEach((c, i) => {
+        const tr = html("tr");
+        const f = fl[i] ? `${num(fl[i].px2_per_s)} px²/s` : "—";
+        for (const cell of [ln.name, `→ ${deg(c.heading_deg, 0)}`, String(c.count), f]) tr.append(html("td", "", cell));
+        body.append(tr);
+      });
+    }
+    $("lines").hidden = !lines.length;
+  }
+
+  function objectsTable(tracks, lines, unit) {
+    const body = $("objects-table").querySelector("tbody");
+    body.replaceChildren();
+    for (const t of tracks) {
+      const tr = html("tr");
+      const crossed = (t.crossed || []).join(", ") || "—";
+      for (const cell of [`#${t.id}`, `${secs(t.t_start)} – ${secs(t.t_end)}`,
+        t.direction_deg === null ? "—" : deg(t.direction_deg, 1),
+        t.speed === null ? "—" : `${num(t.speed)} ${unit}`, crossed]) {
+        tr.append(html("td", "", cell));
+      }
+      body.append(tr);
+    }
+    $("objects").hidden = !tracks.length;
+    if (tracks.length) drawTracks(tracks, lines);
+  }
+
+  // The tracks' paths and last boxes over the first frame (source pixels).
+  function drawTracks(tracks, lines) {
+    const canvas = $("tracks-canvas");
+    const f = state.frame;
+    const fig = canvas.closest("figure");
+    fig.hidden = !f;
+    if (!f) return;
+    canvas.width = f.width;
+    canvas.height = f.height;
+    const ctx = canvas.getContext("2d");
+    ctx.drawImage(f.img, 0, 0, f.width, f.height);
+    const px = Math.max(1, f.width / 640);
+    drawLines(ctx, lines.map((l) => ({ name: l.name, x1: l.x1, y1: l.y1, x2: l.x2, y2: l.y2 })), px);
+    const colours = ["#f97316", "#a3e635", "#e879f9", "#facc15", "#60a5fa", "#f87171"];
+    tracks.forEach((t, i) => {
+      const c = colours[i % colours.length];
+      ctx.save();
+      ctx.strokeStyle = c;
+      ctx.fillStyle = c;
+      ctx.lineWidth = 2 * px;
+      const pts = t.path || [];
+      if (pts.length) {
+        ctx.beginPath();
+        pts.forEach(([x, y], k) => (k ? ctx.lineTo(x, y) : ctx.moveTo(x, y)));
+        ctx.stroke();
+      }
+      if (t.box) {
+        ctx.strokeRect(...t.box);
+        ctx.font = `${Math.round(12 * px)}px sans-serif`;
+        ctx.fillText(`#${t.id}`, t.box[0], Math.max(10 * px, t.box[1] - 3 * px));
+      }
+      ctx.restore();
+    });
   }
 
   function drawTimeline(ch, events, unit) {
