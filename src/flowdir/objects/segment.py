@@ -28,7 +28,15 @@ from .. import circular, motion
 from ..field import CameraMotion, FlowField, estimate_noise_floor
 from ..motion import FlowdirError
 
-__all__ = ["MovingObject", "coarse_flow", "moving_cells", "segment"]
+__all__ = [
+    "MovingObject",
+    "agree",
+    "coarse_flow",
+    "merge",
+    "merge_close",
+    "moving_cells",
+    "segment",
+]
 
 
 @dataclass(frozen=True)
@@ -196,6 +204,7 @@ def segment(
     frames: tuple[Any, Any] | None = None,
     reference: str = "right-ccw",
     max_share: float = 1.0,
+    merge_gap: float = 0.3,
 ) -> list[MovingObject]:
     """Moving objects of one pair: connected moving regions, split where directions disagree.
 
@@ -237,6 +246,11 @@ def segment(
     max_share : float
         Drop a region covering more than this share of the frame: the scene moving
         as a whole (a camera pan, a shaking camera) is no object. 1: keep all.
+    merge_gap : float
+        Pieces that move alike (:func:`agree`) and whose boxes are at most this share
+        of the larger one's size apart are one object (:func:`merge_close`): a big
+        low-texture body (a car's roof, a bus) gives evidence only at its edges and
+        windows, in pieces. 0: no merging.
 
     Returns
     -------
@@ -291,8 +305,100 @@ def segment(
         )
         if obj.speed * dt > least:
             out.append(obj)
+    if merge_gap > 0 and len(out) > 1:
+        out = merge_close(out, gap=merge_gap, step=step)
     out.sort(key=lambda o: -o.area)
     return out
+
+
+def agree(a: MovingObject, b: MovingObject, *, angle: float = 30.0, ratio: float = 1.6) -> bool:
+    """Whether two detections move alike: directions within ``angle`` degrees and
+    speeds within a factor ``ratio`` of each other."""
+    sa, sb = a.speed, b.speed
+    if not (sa > 0 and sb > 0):
+        return False
+    if max(sa, sb) / min(sa, sb) > ratio:
+        return False
+    da = float(motion.direction(a.vx, a.vy))
+    db = float(motion.direction(b.vx, b.vy))
+    return abs(float(motion.angle_difference(da, db))) <= angle
+
+
+def _gap(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    """Distance between two boxes (0 when they touch or overlap), px."""
+    gx = max(a[0] - (b[0] + b[2]), b[0] - (a[0] + a[2]), 0.0)
+    gy = max(a[1] - (b[1] + b[3]), b[1] - (a[1] + a[3]), 0.0)
+    return math.hypot(gx, gy)
+
+
+def merge(objs: list[MovingObject]) -> MovingObject:
+    """One object of several pieces: the union of their boxes, area-weighted centroid
+    and velocity, pooled spreads; the direction from the summed velocity."""
+    if len(objs) == 1:
+        return objs[0]
+    w = np.array([o.area for o in objs], float)
+    tot = float(w.sum())
+    vx = float(w @ [o.vx for o in objs]) / tot
+    vy = float(w @ [o.vy for o in objs]) / tot
+    cx = float(w @ [o.centroid[0] for o in objs]) / tot
+    cy = float(w @ [o.centroid[1] for o in objs]) / tot
+    x0 = min(o.box[0] for o in objs)
+    y0 = min(o.box[1] for o in objs)
+    x1 = max(o.box[0] + o.box[2] for o in objs)
+    y1 = max(o.box[1] + o.box[3] for o in objs)
+    ref = objs[0].reference
+    speed = math.hypot(vx, vy)
+    lengths = float(w @ [o.speed for o in objs])
+    cm = circular.from_sums(vx * tot, vy * tot, max(lengths, speed * tot), len(objs), reference=ref)
+    sstd = math.sqrt(float(w @ [o.speed_std**2 for o in objs]) / tot)
+    dstd = math.sqrt(
+        float(w @ [(o.direction_std if math.isfinite(o.direction_std) else 0.0) ** 2 for o in objs])
+        / tot
+    )
+    cells = sum(o.cells for o in objs)
+    return MovingObject(
+        box=(x0, y0, x1 - x0, y1 - y0),
+        area=tot,
+        centroid=(cx, cy),
+        vx=vx,
+        vy=vy,
+        speed=speed,
+        direction=float(cm.direction),
+        speed_std=sstd,
+        direction_std=dstd,
+        speed_se=sstd / math.sqrt(cells),
+        direction_se=dstd / math.sqrt(cells),
+        cells=cells,
+        step=objs[0].step,
+        reference=ref,
+    )
+
+
+def merge_close(
+    objs: list[MovingObject], *, gap: float = 0.3, step: int = 4, **agree_kw: Any
+) -> list[MovingObject]:
+    """Merge detections that move alike (:func:`agree`) and lie within ``gap`` × the
+    larger box's longer side (plus one cell) of each other, until none are left;
+    largest first, so a big body collects its fragments."""
+    items = sorted(objs, key=lambda o: -o.area)
+    changed = True
+    while changed and len(items) > 1:
+        changed = False
+        for i in range(len(items)):
+            a = items[i]
+            group = [a]
+            for j in range(i + 1, len(items)):
+                b = items[j]
+                size = max(a.box[2], a.box[3], b.box[2], b.box[3])
+                if _gap(a.box, b.box) <= gap * size + step and agree(a, b, **agree_kw):
+                    group.append(b)
+            if len(group) > 1:
+                m = merge(group)
+                items = [m] + [o for o in items if all(o is not g for g in group)]
+                items.sort(key=lambda o: -o.area)
+                changed = True
+                break
+    return items
 
 
 def _default_floor(dx: NDArray[np.float32], dy: NDArray[np.float32]) -> float:

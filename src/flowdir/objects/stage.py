@@ -24,7 +24,7 @@ from .lines import CountingLine, Crossing, LineCounter
 from .segment import MovingObject
 from .tracks import Track, Tracker
 
-__all__ = ["COUNT_COLUMNS", "OBJECT_COLUMNS", "ObjectStage", "to_source"]
+__all__ = ["COUNT_COLUMNS", "OBJECT_COLUMNS", "ObjectStage", "to_source", "travelled"]
 
 #: One row per confirmed track's detection per pair (``--objects FILE``). ``frame`` is
 #: the 0-based index of the pair's first frame; x, y, w, h the box (top-left, size),
@@ -63,6 +63,17 @@ def to_source(obj: MovingObject, k: float) -> MovingObject:
         speed_std=obj.speed_std * k,
         speed_se=obj.speed_se * k,
     )
+
+
+def travelled(track: Track, *, share: float = 0.5, least: float = 8.0) -> bool:
+    """Whether a track has moved far enough to count a crossing: its centroid at
+    least ``share`` of its box's shorter side (and ``least`` px) from where it was
+    first seen. A fragment that flickers in place, or the changing box of
+    something that does not go anywhere, crosses nothing."""
+    h0 = track.history[0]
+    x, y = track.position
+    _, _, w, h = track.box
+    return math.hypot(x - h0["x"], y - h0["y"]) >= max(least, share * min(w, h))
 
 
 class ObjectStage:
@@ -110,7 +121,8 @@ class ObjectStage:
         still pair) and each line's flux (px²/s each way). Returns the confirmed tracks
         matched now and the crossings counted now."""
         live = self.tracker.update(objects, t=t) if self.tracking else []
-        crossings = self.counter.update(live, t=t) if self.counter.lines else []
+        movers = [tr for tr in live if travelled(tr)]
+        crossings = self.counter.update(movers, t=t) if self.counter.lines else []
         b = int(math.floor(t / self.count_bin))
         self._time[b] = self._time.get(b, 0.0) + dt
         self._end = max(self._end, t + dt)

@@ -38,7 +38,7 @@ class SceneObject:
     moving (vx, vy) px/frame (y down)."""
 
     id: int
-    shape: str  # "rect" or "ellipse"
+    shape: str  # "rect", "ellipse" or "car" (a smooth body, windows, a shadow)
     w: float
     h: float
     x0: float
@@ -68,6 +68,10 @@ class ObjectScene:
     fps: float
     objects: tuple[SceneObject, ...]
     seed: int = 0
+    #: per-frame exposure gain (auto-exposure), None: 1 throughout
+    gains: tuple[float, ...] | None = None
+    #: the background's texture contrast (None: the default texture's)
+    road_std: float | None = None
 
     @classmethod
     def standard(cls, *, n: int = 48, fps: float = 25.0, seed: int = 0) -> ObjectScene:
@@ -83,6 +87,31 @@ class ObjectScene:
         )
         return cls((240, 320), n, fps, objs, seed)
 
+    @classmethod
+    def cars(
+        cls, *, n: int = 100, fps: float = 12.5, seed: int = 0, dip: float = 0.2
+    ) -> ObjectScene:
+        """640×360, overhead car park: three big low-texture cars (100–110 × 200–220 px,
+        a smooth body with windows, a shadow) drive the lane, two up (a white one at 8
+        px/frame, a dark red one at 6) and a grey one down (10 px/frame) passing the
+        white one in the other lane, over a finely textured road. While the white car
+        is in view the exposure dips by ``dip`` (auto-exposure). Lines:
+        :meth:`cars_lines` (H: 2 up, 1 down)."""
+        objs = (
+            SceneObject(1, "car", 110, 220, 400, 490, 0.0, -8.0, seed + 21, 225.0),
+            SceneObject(2, "car", 100, 200, 200, -320, 0.0, 10.0, seed + 22, 150.0),
+            SceneObject(3, "car", 100, 210, 430, 655 + 6 * 40, 0.0, -6.0, seed + 23, 95.0),
+        )
+        k = np.arange(n, dtype=np.float64)
+        # the white car is centred at frame (490 − 180) / 8 ≈ 39; in view ±30 frames
+        gains = tuple(float(g) for g in 1.0 - dip * np.exp(-(((k - 39) / 14.0) ** 2)))
+        return cls((360, 640), n, fps, objs, seed, gains, 10.0)
+
+    @staticmethod
+    def cars_lines() -> list[CountingLine]:
+        """A horizontal line H at y = 180 across the frame."""
+        return [CountingLine("H", 0, 180, 639, 180)]
+
     @staticmethod
     def standard_lines() -> list[CountingLine]:
         """A vertical line V at x = 200 (crossed by objects 1 →, 2 ←) and a horizontal
@@ -92,9 +121,11 @@ class ObjectScene:
     def frame(self, k: int) -> NDArray[np.float32]:
         """Frame ``k`` as float32 gray (0..255)."""
         h, w = self.size
-        img = _background(self.seed, self.size).astype(np.float64)
+        img = _background(self.seed, self.size, self.road_std).astype(np.float64)
         for o in self.objects:
             cx, cy = o.centre(k)
+            if o.shape == "car":  # its shadow first, down-right of the body
+                _shadow(img, cx + 0.08 * o.w, cy + 0.05 * o.h, o.w, o.h)
             x0, x1 = (
                 max(0, int(math.floor(cx - o.w / 2 - 1))),
                 min(w, int(math.ceil(cx + o.w / 2 + 2))),
@@ -112,12 +143,22 @@ class ObjectScene:
                 alpha = np.clip(a + 0.5 - np.abs(xs - cx), 0, 1) * np.clip(
                     b + 0.5 - np.abs(ys - cy), 0, 1
                 )
+            elif o.shape == "car":  # a rounded rectangle
+                r = 0.3 * a
+                qx = np.maximum(np.abs(xs - cx) - (a - r), 0)
+                qy = np.maximum(np.abs(ys - cy) - (b - r), 0)
+                alpha = np.clip(r + 0.5 - np.hypot(qx, qy), 0, 1)
             else:
                 r = np.hypot((xs - cx) / a, (ys - cy) / b)
                 alpha = np.clip((1 - r) * min(a, b) + 0.5, 0, 1)
-            tex = Texture.random(o.seed, mean=o.mean, std=30.0, components=64)
-            patch = tex.render((y1 - y0, x1 - x0), offset=(x0 - cx, y0 - cy))
+            if o.shape == "car":
+                patch = _car_body(o, xs - cx, ys - cy)
+            else:
+                tex = Texture.random(o.seed, mean=o.mean, std=30.0, components=64)
+                patch = tex.render((y1 - y0, x1 - x0), offset=(x0 - cx, y0 - cy))
             img[y0:y1, x0:x1] = img[y0:y1, x0:x1] * (1 - alpha) + patch * alpha
+        if self.gains is not None:
+            img *= self.gains[k]
         return img.astype(np.float32)
 
     def frames(self) -> list[NDArray[np.float32]]:
@@ -186,9 +227,42 @@ class ObjectScene:
         return write_clip(path, self.frames(), self.times(), crf=crf)
 
 
+def _shadow(img: NDArray[np.float64], cx: float, cy: float, w: float, h: float) -> None:
+    """Darken a soft-edged box (a car's shadow) centred at (cx, cy) in place."""
+    hh, ww = img.shape
+    x0, x1 = max(0, int(cx - w / 2 - 4)), min(ww, int(cx + w / 2 + 5))
+    y0, y1 = max(0, int(cy - h / 2 - 4)), min(hh, int(cy + h / 2 + 5))
+    if x1 <= x0 or y1 <= y0:
+        return
+    xs = np.arange(x0, x1, dtype=np.float64)[None, :]
+    ys = np.arange(y0, y1, dtype=np.float64)[:, None]
+    soft = np.clip((w / 2 + 3 - np.abs(xs - cx)) / 6, 0, 1) * np.clip(
+        (h / 2 + 3 - np.abs(ys - cy)) / 6, 0, 1
+    )
+    img[y0:y1, x0:x1] *= 1 - 0.45 * soft
+
+
+def _car_body(o: SceneObject, u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray:
+    """A car seen from above at body coordinates (u across, v along, px from its
+    centre): a smooth body (a faint shading, no texture) with a dark windscreen and
+    rear window, a darker rim and a light roof line: a few edges, little else."""
+    a, b = o.w / 2, o.h / 2
+    front = -1.0 if o.vy < 0 or (o.vy == 0 and o.vx < 0) else 1.0  # windscreen ahead
+    body = o.mean * (1 + 0.04 * (u / a) - 0.03 * (v / b)) + 0.0 * u
+    t = v * front / b  # −1 rear … 1 front
+    glass = (np.abs(u) < 0.78 * a) & (((t > 0.25) & (t < 0.5)) | ((t < -0.55) & (t > -0.75)))
+    body = np.where(glass, 45.0 + 0.1 * o.mean, body)
+    rim = (np.abs(u) > 0.9 * a) | (np.abs(v) > 0.94 * b)
+    body = np.where(rim & ~glass, 0.7 * o.mean, body)
+    line = np.abs(np.abs(u) - 0.55 * a) < 1.0
+    body = np.where(line & (np.abs(t) < 0.2), 0.85 * o.mean, body)
+    return body
+
+
 @functools.lru_cache(maxsize=4)
-def _background(seed: int, size: tuple[int, int]) -> NDArray[np.float32]:
-    img = Texture.random(seed).render(size)
+def _background(seed: int, size: tuple[int, int], std: float | None = None) -> NDArray[np.float32]:
+    tex = Texture.random(seed) if std is None else Texture.random(seed, mean=90.0, std=std)
+    img = tex.render(size)
     img.flags.writeable = False
     return img
 

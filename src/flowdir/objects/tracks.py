@@ -31,7 +31,7 @@ from scipy.optimize import linear_sum_assignment
 
 from .. import circular, motion
 from ..motion import FlowdirError
-from .segment import MovingObject
+from .segment import MovingObject, agree, merge
 
 __all__ = ["Track", "Tracker"]
 
@@ -291,6 +291,7 @@ class Tracker:
         self._t = t
         for tr in self.live:
             tr.predict(dt)
+        objs = self._absorb(objs)
         matched_t, matched_o = self._assign(self.live, objs, dt)
         for i, j in zip(matched_t, matched_o, strict=True):
             self.live[i].correct(objs[j], t, dt)
@@ -322,6 +323,30 @@ class Tracker:
         self.live = []
         return self.tracks
 
+    def _absorb(self, objs: list[MovingObject]) -> list[MovingObject]:
+        """A confirmed track takes every detection whose centroid lies in its predicted
+        box and that moves as it does, as one detection: pieces of one body (a big
+        low-texture car breaks into its windows and edges) stay one object."""
+        if len(objs) < 2:
+            return objs
+        left = list(objs)
+        out: list[MovingObject] = []
+        for tr in sorted((t for t in self.live if t.confirmed), key=lambda t: (-t.hits, t.id)):
+            bx, by, bw, bh = tr.box
+            vx, vy = tr.velocity
+            ref = tr.last
+            inside = [
+                o
+                for o in left
+                if bx <= o.centroid[0] <= bx + bw
+                and by <= o.centroid[1] <= by + bh
+                and agree(o, _with_velocity(ref, vx, vy))
+            ]
+            if len(inside) >= 2:
+                out.append(merge(inside))
+                left = [o for o in left if all(o is not i for i in inside)]
+        return out + left
+
     def _assign(
         self, tracks: list[Track], objs: list[MovingObject], dt: float
     ) -> tuple[list[int], list[int]]:
@@ -346,6 +371,14 @@ class Tracker:
         rows, cols = linear_sum_assignment(cost)
         ok = cost[rows, cols] < _BIG
         return rows[ok].tolist(), cols[ok].tolist()
+
+
+def _with_velocity(o: MovingObject, vx: float, vy: float) -> MovingObject:
+    """``o`` moving (vx, vy) px/s instead (for comparing a track's velocity)."""
+    return MovingObject(
+        o.box, o.area, o.centroid, vx, vy, math.hypot(vx, vy), o.direction,
+        o.speed_std, o.direction_std, o.speed_se, o.direction_se, o.cells, o.step, o.reference,
+    )  # fmt: skip
 
 
 def _iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:

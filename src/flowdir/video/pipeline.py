@@ -7,8 +7,10 @@ input (decoding in a thread ahead, ``workers`` pairs in flight at once).
 annotated video and timeline; :func:`replay` recomputes smoothing and alerts from
 stored rows, so pieces of one video analysed apart stitch into one pass.
 
-Per pair, in a worker thread: the flow, the frames' evidence of motion
-(:func:`flowdir.moving.motion_mask`), the statistics, the moving objects
+Per pair, in a worker thread: the flow, what the camera did and what moves
+against it (:func:`flowdir.moving.scene_motion`: the background's motion is the
+camera's, the frames' evidence of motion relative to it), the statistics of the
+moving pixels (:meth:`~flowdir.field.FlowField.statistics` with ``moving=``), the moving objects
 (:func:`flowdir.objects.segment`) and each counting line's flux. In pair order:
 the persistence gate (a pair whose kept moving area is under ``min_area`` is
 *still*: no direction, speed 0, no objects, no alerts), the tracks, the line
@@ -130,32 +132,23 @@ def _stats_to_source(s: FlowStats, k: float) -> FlowStats:
     )
 
 
-def _still(s: FlowStats) -> FlowStats:
-    """The "nothing moves" version of ``s``: no direction, speed 0 (a still pair)."""
-    nan = math.nan
-    z = dict(speed_median=0.0, speed_mean=0.0, speed_p10=0.0, speed_p90=0.0)
-    return dataclasses.replace(
-        s,
-        dominant_direction=nan,
-        coherence=nan,
-        spread=nan,
-        mean_dx=0.0,
-        mean_dy=0.0,
-        moving_fraction=0.0,
-        objects=None if s.objects is None else _still(s.objects),
-        **z,
-    )
+def _object_cells(
+    evidence: Any, flow: FlowField, threshold: float = 2.0, min_area: float = 500.0
+) -> Any:
+    """Cells objects are made of (on the evidence grid): the confirmed moving cells,
+    and regions the evidence missed entirely that changed beyond the noise where the
+    flow moves half a pixel or more.
 
-
-def _object_cells(evidence: Any, flow: FlowField, threshold: float = 2.0) -> Any:
-    """Cells objects are made of (on the evidence grid): the confirmed moving cells, and
-    the cells that changed beyond the noise where the flow moves half a pixel or more.
-
-    A fast small object's dense flow is often too short (``fast`` smooths it) to
-    *explain* the change, so the evidence mask misses it; that the frames changed there
-    and the flow moves is enough for the segmentation, whose Lucas–Kanade refinement
-    then measures the true velocity. The pair's still/moving verdict stays with the
-    evidence mask alone.
+    A fast object's dense flow can be too short (``fast`` smooths it) to *explain*
+    the change anywhere on it, so the evidence misses it; that the frames changed
+    there and the flow moves is enough for the segmentation, whose Lucas–Kanade
+    refinement measures the true velocity. Where the evidence holds or comes near
+    (8 cells) a changed region, or the region is over 64 px long (the dense flow
+    of a big body is not smoothed away) or under ``min_area`` px² (flicker), only
+    the evidence counts: the rest is the flow smeared into the road a
+    big body uncovers or covers, which would stretch the object. Only objects (and
+    the lines' flux) are made of these cells: the still verdict
+    (:class:`~flowdir.moving.Persistence`) reads the evidence alone.
     """
     from ..moving import MIN_NOISE
 
@@ -164,16 +157,19 @@ def _object_cells(evidence: Any, flow: FlowField, threshold: float = 2.0) -> Any
     h, w = null.shape
     fx, fy = flow.dx[::st, ::st][:h, :w], flow.dy[::st, ::st][:h, :w]
     changed = null > np.float32(threshold * max(float(evidence.noise), MIN_NOISE))
-    return evidence.mask | (changed & (fx * fx + fy * fy > 0.25))
-
-
-@dataclasses.dataclass(frozen=True)
-class _Cells:
-    """What :class:`~flowdir.moving.Persistence` reads of one pair's moving cells."""
-
-    mask: Any
-    step: int
-    noise: float
+    wide = evidence.mask | (changed & (fx * fx + fy * fy > 0.25))
+    if not wide.any():
+        return wide
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(wide.view(np.uint8), connectivity=8)
+    # components the evidence covers, or comes near (within 8 cells): there the
+    # evidence speaks for the mover and the rest is its smear or its shadow; and
+    # big ones (over 64 px): the flow of a big body is not smoothed away
+    near = cv2.dilate(evidence.mask.view(np.uint8), np.ones((17, 17), np.uint8)).view(bool)
+    held = np.zeros(n, bool)
+    held[labels[near & wide]] = True
+    big = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) * st > 64
+    held |= big | (stats[:, cv2.CC_STAT_AREA] * st * st < min_area)
+    return evidence.mask | (wide & ~held[labels])
 
 
 def replay(
@@ -287,7 +283,7 @@ def track(
     noise_floor, smooth, stats_step, workers = o.noise_floor, o.smooth, o.stats_step, o.workers
     fps, start, end, step, scale, max_frames = o.fps, o.start, o.end, o.step, o.scale, o.max_frames
     from ..estimators import estimate
-    from ..moving import Persistence, motion_mask
+    from ..moving import Persistence, scene_motion
     from ..objects.segment import segment
 
     src = (
@@ -338,14 +334,16 @@ def track(
     if alert_trackers is not None:
         alert_trackers.update(temporal.trackers)
 
-    def analyse(flow: FlowField) -> tuple[FlowStats, dict[str, FlowStats]]:
-        stats = flow.statistics(
-            reference=reference, noise_floor=nf, camera=camera, sample=stats_step
-        )
+    def analyse(
+        flow: FlowField, evidence: Any, cam: CameraMotion | None
+    ) -> tuple[FlowStats, dict[str, FlowStats]]:
+        """Statistics of the pixels the frames confirm move (relative to the camera)."""
+        mov = dict(moving=evidence.mask, moving_step=evidence.step, sample=stats_step)
+        stats = flow.statistics(reference=reference, noise_floor=nf, camera=cam, **mov)
         per_region = {
             n: _stats_to_source(
                 flow.statistics(
-                    reference=reference, noise_floor=stats.noise_floor, region=r, sample=stats_step
+                    reference=reference, noise_floor=stats.noise_floor, region=r, **mov
                 ),
                 k,
             )
@@ -367,6 +365,23 @@ def track(
             alert.update(r["t"], r["direction"], r["speed"])
 
     moving_at: dict[int, bool] = {}  # the gate's verdict per pair index
+    chosen: dict[int, tuple[Any, ...]] = {}  # the reading kept per pair index
+    confident = ["still"]  # the camera's latest unambiguous kind
+
+    def choose(index: int, result: tuple[Any, ...]) -> tuple[Any, ...]:
+        """The pair's reading, in pair order: an ambiguous moving camera after a
+        confidently still one is read as still (a camera does not start to pan in the
+        pair where the split is unclear: a big mover hid the background)."""
+        if index not in chosen:
+            _, main, alt = result
+            cam = main[4]
+            if alt is not None and confident[0] == "still":
+                main = alt
+            elif cam is not None and not cam.ambiguous:
+                confident[0] = cam.kind
+            chosen[index] = main
+            chosen.pop(index - 2, None)
+        return chosen[index]
 
     def gate_at(index: int, evidence: Any) -> bool:
         if index not in moving_at:
@@ -377,17 +392,18 @@ def track(
 
     def finish(job: tuple[Any, ...], nxt: tuple[Any, ...] | None) -> PairResult:
         index, prev, cur, fut = job
-        flow, (stats, per_region), evidence, objs, flux = fut.result()
+        flow = fut.result()[0]
+        (stats, per_region), evidence, objs, flux, _ = choose(index, fut.result())
         # Persistence keeps motion that the pair before confirms; the next pair's
         # verdict confirms this one too, so the first pair of a motion is not lost.
         moving = gate_at(index, evidence)
         if nxt is not None:
-            moving = gate_at(nxt[0], nxt[3].result()[2]) or moving
+            moving = gate_at(nxt[0], choose(nxt[0], nxt[3].result())[1]) or moving
         still = not moving
         dt = cur.t - prev.t
         if still:
-            stats = _still(stats)
-            per_region = {n: _still(st) for n, st in per_region.items()}
+            stats = stats.still()
+            per_region = {n: st.still() for n, st in per_region.items()}
             objs, flux = [], None
         live, crossings = stage.update(objs, t=prev.t, dt=dt, flux=flux)
         for tr in live:
@@ -420,12 +436,11 @@ def track(
     # whole pairs side by side use the cores better; results are taken in order.
     n_workers = max(1, int(workers if workers is not None else (os.cpu_count() or 1)))
 
-    def solve(prev: Frame, cur: Frame) -> tuple[Any, ...]:
-        flow = estimate(prev.gray, cur.gray, method=method, dt=cur.t - prev.t, **params)
-        # a fixed camera until the scene model says otherwise: whole-frame motion moves
-        evidence = motion_mask(prev.gray, cur.gray, flow, camera=None)
-        cells = _object_cells(evidence, flow)
+    def bundle(flow: FlowField, prev: Frame, cur: Frame, scene: Any) -> tuple[Any, ...]:
+        """One reading of the pair: statistics, evidence, objects and flux."""
+        evidence, cam = scene.evidence, scene.camera
         objs: list[Any] = []
+        cells = _object_cells(evidence, flow) if (o.objects or lines_px) else evidence.mask
         if o.objects and cells.any():
             objs = [
                 to_source(ob, k)
@@ -438,17 +453,32 @@ def track(
                     frames=(prev.gray, cur.gray),
                     reference=reference,
                     max_share=0.5,
+                    camera=None if cam is None or cam.kind == "still" else cam,
                 )
             ]
         flux = None
         if lines_px:
             st = evidence.step  # the object cells at full resolution
-            full = np.zeros(flow.shape, bool)
-            up = np.repeat(np.repeat(cells, st, 0), st, 1)[: flow.shape[0], : flow.shape[1]]
+            h, w = flow.shape
+            full = np.zeros((h, w), bool)
+            up = np.repeat(np.repeat(cells, st, 0), st, 1)[:h, :w]
             full[: up.shape[0], : up.shape[1]] = up
             flux = {ln.name: tuple(v * k * k for v in ln.flux(flow, mask=full)) for ln in lines_px}
-        gated = _Cells(cells, evidence.step, evidence.noise)
-        return flow, analyse(flow), gated, objs, flux
+        return analyse(flow, evidence, cam), evidence, objs, flux, cam
+
+    def solve(prev: Frame, cur: Frame) -> tuple[Any, ...]:
+        flow = estimate(prev.gray, cur.gray, method=method, dt=cur.t - prev.t, **params)
+        # the camera's motion is the background's; the evidence is motion against it
+        scene = scene_motion(prev.gray, cur.gray, flow, camera=camera, reference=reference)
+        main = bundle(flow, prev, cur, scene)
+        alt = None
+        cam = scene.camera
+        if cam is not None and cam.ambiguous and cam.kind != "still":
+            # unsure whether the camera moved: also read the pair as a fixed camera's,
+            # for finish() to choose from the camera's recent confident verdicts
+            fixed = scene_motion(prev.gray, cur.gray, flow, camera=None, reference=reference)
+            alt = bundle(flow, prev, cur, fixed)
+        return flow, main, alt
 
     frames = _Prefetch(src)
     pool = ThreadPoolExecutor(n_workers, thread_name_prefix="flowdir-pair")
