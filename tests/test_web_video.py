@@ -102,9 +102,9 @@ def test_a_video_job_end_to_end(client, clip):
     table = list(csv.DictReader(io.StringIO(r.text)))
     assert len(table) == FRAMES - 1 and set(table[0]) == set(ROW_COLUMNS)
     assert float(table[3]["direction_deg"]) == pytest.approx(rows[3]["direction_deg"])
-    # the files: timeline, pictures of one pair, annotated video
+    # the files: timeline, pictures of one pair, annotated video, moving objects (on by default)
     assert set(res["files"]) == {"timeline.png", "color.png", "arrows.png", "rose.png",
-                                 "annotated.mp4"}  # fmt: skip
+                                 "annotated.mp4", "objects.csv"}  # fmt: skip
     for name, url in res["files"].items():
         r = client.get(url)
         assert r.status_code == 200, name
