@@ -310,8 +310,9 @@ def test_dt_zero_is_named_in_the_results_panel(phone, tmp_path):
     page.fill("#dt", "0")
     tap_calculate_at_the_bottom_of_the_screen(page)
     page.locator("#dt-error").wait_for(state="visible")
+    # the field's message shows on blur, the panel's when Calculate's update has run
+    expect(page.locator("#direction-words")).to_contain_text("Δt must be greater than 0 s")
     words = text(page, "#direction-words")
-    assert "Δt must be greater than 0 s" in words, words
     assert words == text(page, "#dt-error")  # the same words as next to the field
     assert "Enter Δx" not in words and text(page, "#direction") == "—"
     assert "problem" in page.get_attribute("#direction-words", "class")
