@@ -29,9 +29,8 @@ from numpy.typing import NDArray
 from ..motion import FlowdirError
 from . import opencv
 from .opencv import Flow, cached, call_opencv
-from .refine import residual
 
-__all__ = ["fuse", "large_displacement", "unresolved_cells", "unresolved_fraction"]
+__all__ = ["despeckle", "fuse", "large_displacement", "unresolved_cells", "unresolved_fraction"]
 
 
 def _reduce(img: NDArray[np.uint8], levels: int) -> NDArray[np.uint8]:
@@ -186,25 +185,45 @@ def large_displacement(
     return _interpolate(frame0, frame1, p0, p1)
 
 
-def _warp_cost(
-    frame0: NDArray[np.uint8], frame1: NDArray[np.uint8], flow: Flow, size: int
+def _high_pass(img: NDArray, sigma: float = 3.0) -> NDArray[np.float32]:
+    f = np.asarray(img, np.float32)
+    return f - cv2.GaussianBlur(f, (0, 0), sigma)
+
+
+def _warp_costs(
+    frame0: NDArray[np.uint8],
+    frame1: NDArray[np.uint8],
+    flows: Sequence[Flow],
+    size: int,
+    *,
+    slack: float = 0.0,
 ) -> NDArray[np.float32]:
-    r = residual(frame0, frame1, flow)
+    # The residual of :func:`flowdir.estimators.refine.residual`, with the frames'
+    # high-pass parts and the pixel grid made once for all candidates.
     h, w = frame0.shape[:2]
-    gx = np.arange(w, dtype=np.float32)[None, :] + flow[..., 0]
-    gy = np.arange(h, dtype=np.float32)[:, None] + flow[..., 1]
-    # A vector that leaves the frame matches the replicated border, not the scene: its
-    # residual is undefined. The window's mean counts only vectors that stay in the
-    # frame (so a right vector near the edge is not charged for its neighbours that
-    # leave), and a vector that leaves costs the most (255), so that a candidate
-    # which stays in the frame (the raw flow, when it is one) wins there. Charging
-    # 255 inside the window's mean too lost a 48 px pan's vectors within 15 px of the
-    # exit (fast's fused EPE 3.4 px); charging a typical residual of the candidate (3×
-    # its median) instead did worse on the MPI-Sintel large-motion pairs.
-    inside = ((gx >= 0) & (gx <= w - 1) & (gy >= 0) & (gy <= h - 1)).astype(np.float32)
-    cost = cv2.blur(r * inside, (size, size)) / np.maximum(cv2.blur(inside, (size, size)), 1e-3)
-    cost[inside == 0] = 255.0
-    return cost
+    hp0, hp1 = _high_pass(frame0), _high_pass(frame1)
+    xs = np.arange(w, dtype=np.float32)[None, :]
+    ys = np.arange(h, dtype=np.float32)[:, None]
+    costs = np.empty((len(flows), h, w), np.float32)
+    for i, flow in enumerate(flows):
+        fx, fy = cv2.split(flow)
+        gx, gy = fx + xs, fy + ys
+        warped = cv2.remap(hp1, gx, gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        # A vector that leaves the frame matches the replicated border, not the scene:
+        # its residual is undefined. The window's mean counts only vectors that stay in
+        # the frame (so a right vector near the edge is not charged for its neighbours
+        # that leave), and a vector that leaves costs the most (255), so that a
+        # candidate which stays in the frame wins there. Charging 255 inside the
+        # window's mean too lost a 48 px pan's vectors within 15 px of the exit (fast's
+        # fused EPE 3.4 px); charging a typical residual of the candidate (3× its
+        # median) instead did worse on the MPI-Sintel large-motion pairs.
+        inside = (gx >= -slack) & (gx <= w - 1 + slack) & (gy >= -slack) & (gy <= h - 1 + slack)
+        inside = inside.astype(np.float32)
+        r = np.abs(warped - hp0) * inside
+        cost = cv2.blur(r, (size, size)) / np.maximum(cv2.blur(inside, (size, size)), 1e-3)
+        cost[inside == 0] = 255.0
+        costs[i] = cost
+    return costs
 
 
 def fuse(
@@ -213,12 +232,20 @@ def fuse(
     flows: Sequence[Flow],
     *,
     size: int = 31,
+    levels: int = 0,
 ) -> Flow:
     """Per pixel, the candidate flow with the smallest local warping residual.
 
-    The residual (:func:`flowdir.estimators.refine.residual`, high-pass so that a
+    The residual (high-pass, as :func:`flowdir.estimators.refine.residual`, so that a
     lighting change does not count) is averaged over ``size`` × ``size`` px; a vector
     that leaves the frame costs the most. Ties go to the first candidate.
+
+    With ``levels`` > 0 the choice is made on copies of the frames (and candidates)
+    reduced ``2**levels`` times (:func:`cv2.pyrDown`), the window ``size`` px of
+    those, and the chosen candidate's full-resolution vectors are kept: on 1024×436
+    frames with 3 candidates about 40 ms instead of 300 ms at ``levels=1``, and on the
+    7 MPI-Sintel large-motion pairs, with fast's candidates, a lower mean EPE (21.95
+    vs 22.57 px: the 62 px window of the frames is the steadier vote).
 
     Parameters
     ----------
@@ -226,7 +253,9 @@ def fuse(
     flows : sequence of ndarray of float32, shape (H, W, 2)
         Candidates, the preferred one first.
     size : int
-        Side of the averaging window, px (odd).
+        Side of the averaging window, px of the (reduced) frames (odd).
+    levels : int
+        Choose on copies reduced ``2**levels`` times (≥ 0).
 
     Returns
     -------
@@ -234,12 +263,61 @@ def fuse(
     """
     if not flows:
         raise FlowdirError("fuse: no candidate flow")
-    costs = np.stack([_warp_cost(frame0, frame1, f, size) for f in flows])
-    best = np.argmin(costs, axis=0)
+    if levels < 0:
+        raise FlowdirError(f"fuse: levels must be ≥ 0; got {levels}")
+    h, w = frame0.shape[:2]
+    a, b, small = frame0, frame1, list(flows)
+    for _ in range(levels):
+        a, b = cv2.pyrDown(a), cv2.pyrDown(b)
+    if levels:
+        sh, sw = a.shape[:2]
+        small = [cv2.resize(f, (sw, sh), interpolation=cv2.INTER_AREA) for f in flows]
+        for f in small:
+            f[..., 0] *= sw / w
+            f[..., 1] *= sh / h
+    # On reduced copies a vector counts as in the frame up to 1 px (of the copies)
+    # beyond its border: else a reduced pixel straddling a pan's exit hands a column of
+    # in-frame vectors to a wrong candidate (0.53 px mean EPE on a 128 px pan, not 0.02).
+    costs = _warp_costs(a, b, small, size, slack=1.0 if levels else 0.0)
+    # A running minimum (strictly lower wins: ties go to the earlier candidate), labels
+    # as uint8, np.copyto: an argmin over the stack and boolean indexing took 4× as long.
+    best, label = costs[0], np.zeros(costs.shape[1:], np.uint8)
+    for i in range(1, len(flows)):
+        label[costs[i] < best] = i
+        np.minimum(best, costs[i], out=best)
+    if levels:
+        label = cv2.resize(label, (w, h), interpolation=cv2.INTER_NEAREST)
     out = np.array(flows[0], np.float32, copy=True)
     for i in range(1, len(flows)):
-        pick = best == i
-        out[pick] = flows[i][pick]
+        np.copyto(out, flows[i], where=(label == i)[..., None])
+    return out
+
+
+def despeckle(flow: Flow, *, ksize: int = 5, threshold: float = 0.5) -> Flow:
+    """A cheap outlier filter: each component's ``ksize`` × ``ksize`` median
+    (:func:`cv2.medianBlur`), kept only where it moves the vector by more than
+    ``threshold`` px.
+
+    After :func:`fuse` it removes isolated wrong picks at the seams between candidates
+    for about 10 ms on 1024×436 (the image-guided weighted median it replaces took
+    ≈3 s there, 30× raw DIS fast).
+
+    Parameters
+    ----------
+    flow : ndarray of float32, shape (H, W, 2)
+    ksize : {3, 5}
+        Window side, px (OpenCV's float median takes 3 or 5).
+    threshold : float
+        px.
+    """
+    if ksize not in (3, 5):
+        raise FlowdirError(f"despeckle: ksize must be 3 or 5; got {ksize}")
+    planes = cv2.split(np.asarray(flow, np.float32))
+    med = [cv2.medianBlur(p, ksize) for p in planes]
+    dx, dy = med[0] - planes[0], med[1] - planes[1]
+    moved = dx * dx + dy * dy > threshold * threshold
+    out = np.array(flow, np.float32, copy=True)
+    np.copyto(out, cv2.merge(med), where=moved[..., None])
     return out
 
 

@@ -93,7 +93,9 @@ def pipeline(
         (with these keywords, on half-resolution copies or the frames) started, when
         ``seeded``, from :func:`~flowdir.estimators.large.large_displacement` (``levels``);
         the result is :func:`~flowdir.estimators.large.fuse` of the candidates (and of
-        the first flow, with ``keep``), pixel by pixel.
+        the first flow, with ``keep``), pixel by pixel, chosen on copies reduced
+        ``2**fuse_levels`` times with a ``size`` px window, then, with ``despeckle``
+        (keywords of :func:`~flowdir.estimators.large.despeckle`), median-filtered.
 
     Returns
     -------
@@ -157,12 +159,15 @@ def _large_stage(
             if then.get("refine_scale") is not None:
                 f = _refine_at(frame0, frame1, f, then["refine_scale"], then.get("refinement", {}))
             flows.append(f)
-    fused = _large.fuse(frame0, frame1, flows, size=cfg.get("size", 31))
-    if cfg.get("median") is not None:
+    fused = _large.fuse(
+        frame0, frame1, flows, size=cfg.get("size", 31), levels=cfg.get("fuse_levels", 0)
+    )
+    if cfg.get("despeckle") is not None:
         # Isolated wrong picks (a window where another candidate's residual happened to
-        # be lower) go: on the 4 MPI-Sintel pairs with 100+ px motion the outlier filter
-        # took 1.0–2.7 px off the sum of mean EPEs of every candidate set tried.
-        fused = refine.weighted_median(frame0, fused, frame1=frame1, **cfg["median"])
+        # be lower) go. An image-guided weighted median did it 0.4 px better on fast's
+        # full-resolution choice, but at ≈3 s per 1024×436 pair (30× raw DIS fast); on
+        # the half-resolution choice (fuse_levels=1) the 5×5 median gains 0.05 px.
+        fused = _large.despeckle(fused, **cfg["despeckle"])
     return fused
 
 
@@ -227,39 +232,40 @@ _LARGE_AT = 0.4
 # (Urban3 with fast's flow the most), the synthetic suite 0.
 _CELLS_AT = 0.04
 
-# The fusion's outlier filter: a weighted median that only replaces vectors it moves by
-# more than 0.5 px.
-_FUSED_MEDIAN: dict[str, Any] = {"radius": 9, "sigma": 10.0, "threshold": 0.5}
+# The fusion's outlier filter (large.despeckle): a 5×5 median that only replaces vectors
+# it moves by more than 0.5 px.
+_DESPECKLE: dict[str, Any] = {"ksize": 5, "threshold": 0.5}
 
-# fast's stage fuses, pixel by pixel (estimators/large.fuse), raw DIS fast (the method
-# fast must not lose to) with fast's own flow, DIS fast with its full gradient descent
-# on half-resolution copies (the short descent that makes fast cheap also shortens its
-# reach), and fast's own DIS seeded by the large-displacement flow. With the raw flow
-# among the candidates the result loses to it only where the residual picks wrongly.
-# On the 4 MPI-Sintel pairs with 100+ px motion (raw DIS fast: ambush_2 42.4, ambush_4
-# 48.7, market_5 22.6, temple_3 49.4 px): 43.6, 48.5, 20.9, 38.6 px; without the raw
-# candidate 39.7, 49.4, 19.4, 46.9.
+# The fusion chooses on half-resolution copies (31 px window there, 62 px of the frames):
+# ≈40 ms on 1024×436 instead of ≈300 ms, and better on the 7 MPI-Sintel pairs (fast's
+# candidates: mean EPE 21.95 vs 22.57 px at full resolution).
+_FUSE_LEVELS = 1
+
+# fast's stage fuses, pixel by pixel (estimators/large.fuse), fast's own flow with
+# fast's own DIS (half resolution, short descent) seeded by the large-displacement flow.
+# fast runs on every pair of a video, so the stage must stay cheap on a large-motion
+# clip. Measured on the cached candidates of the 7 MPI-Sintel pairs (raw DIS fast: mean
+# 24.25 px): these two fused at quarter resolution (21 px window there) 22.04 px (worst
+# pair 1.03× raw), at half resolution (31 px) 22.07, despeckled after 22.01–22.05 (at
+# 1.1–1.6× raw DIS fast's time: not worth it for fast); adding raw DIS fast 22.08; adding
+# DIS fast with its full descent at half resolution (+1.5× raw) 21.92 (1.01×); the
+# previous set (those four, a full-resolution weighted-median fusion) 22.13 px at 40× raw.
 _FAST_LARGE: dict[str, Any] = {
     "above": _LARGE_AT,
     "cells_above": _CELLS_AT,
     "levels": 2,
     "keep": True,
-    "size": 31,
-    "median": _FUSED_MEDIAN,
-    "candidates": (
-        {"seeded": False, "dis": {"preset": "fast"}},
-        {"half_resolution": True, "seeded": True, "dis": _FAST_DIS},
-        {"half_resolution": True, "seeded": False,
-         "dis": {"preset": "fast", "finest_scale": 0, "refine_iterations": 0}},
-    ),
-}  # fmt: skip
+    "size": 21,
+    "fuse_levels": 2,
+    "candidates": ({"half_resolution": True, "seeded": True, "dis": _FAST_DIS},),
+}
 
-# balanced's stage fuses raw DIS medium (the method balanced must not lose to), DIS
-# medium seeded by the large-displacement flow, and that flow refined by balanced's own
-# later stages (DIS on the full-resolution level, refinement at half resolution). On
-# ambush_2, ambush_4, cave_4 (raw DIS medium 39.5, 49.2, 4.8 px): 40.6, 50.5, 4.3 px;
-# with balanced's own flow (fast's fused flow refined) as a candidate instead of the
-# refined seeded one 44.8, 48.4, 4.3; raw and seeded alone 37.9, 50.0, 4.7.
+# balanced's stage fuses balanced's own flow with DIS medium seeded by the
+# large-displacement flow (≈1× raw DIS medium more). On the cached candidates of the 7
+# MPI-Sintel pairs (raw DIS medium: mean 23.19 px), fused at half resolution and
+# despeckled: 21.87 px (worst pair 1.07×); adding raw DIS medium 21.96 (1.06×); the
+# previous set (raw, seeded, seeded refined by balanced's stages, weighted median;
+# 10× raw DIS medium) 22.75 px.
 _BALANCED_DIS = {
     "preset": "medium",
     "finest_scale": 0,
@@ -273,14 +279,12 @@ _BALANCED_LARGE: dict[str, Any] = {
     "above": _LARGE_AT,
     "cells_above": _CELLS_AT,
     "levels": 2,
+    "keep": True,
     "size": 31,
-    "median": _FUSED_MEDIAN,
-    "candidates": (
-        {"seeded": False, "dis": {"preset": "medium"}},
-        {"seeded": True, "dis": {"preset": "medium"},
-         "refined": {"dis": _BALANCED_DIS, "refine_scale": 0.5, "refinement": {"iterations": 1}}},
-    ),
-}  # fmt: skip
+    "fuse_levels": _FUSE_LEVELS,
+    "despeckle": _DESPECKLE,
+    "candidates": ({"seeded": True, "dis": {"preset": "medium"}},),
+}
 
 _FAST: dict[str, Any] = {
     "half_resolution": True,
@@ -341,22 +345,20 @@ PRESETS: dict[str, Preset] = {
             "estimator": "deepflow",
             "upscale": 1.35,
             "median": {"radius": 9, "sigma": 10.0, "threshold": 0.5, "trust": 2.0},
-            # Where DeepFlow leaves the motion unexplained: DeepFlow's own flow, DIS
-            # medium seeded by the large-displacement flow and raw DIS medium, fused
-            # pixel by pixel. On the 4 MPI-Sintel pairs with 100+ px motion (raw
-            # DeepFlow: ambush_2 66.3, ambush_4 45.8, market_5 45.1, temple_3 51.1 px):
-            # 46.4, 47.8, 19.2, 30.3 px.
+            # Where DeepFlow leaves the motion unexplained: DeepFlow's own flow and
+            # DIS medium seeded by the large-displacement flow, fused pixel by pixel.
+            # On the cached candidates of the 7 MPI-Sintel pairs, fused at half
+            # resolution and despeckled: mean 21.00 px; with raw DIS medium as a third
+            # candidate 21.42 (the previous set, weighted-median filtered: 21.49).
             "large": {
                 "above": _LARGE_AT,
                 "cells_above": _CELLS_AT,
                 "levels": 2,
                 "keep": True,
                 "size": 31,
-                "median": _FUSED_MEDIAN,
-                "candidates": (
-                    {"seeded": True, "dis": {"preset": "medium"}},
-                    {"seeded": False, "dis": {"preset": "medium"}},
-                ),
+                "fuse_levels": _FUSE_LEVELS,
+                "despeckle": _DESPECKLE,
+                "candidates": ({"seeded": True, "dis": {"preset": "medium"}},),
             },
             "small": _SMALL,
         },
