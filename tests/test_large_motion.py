@@ -53,3 +53,21 @@ def test_large_displacement_checks_its_frames() -> None:
         large.large_displacement(a, a[:100])
     with pytest.raises(FlowdirError, match="levels"):
         large.large_displacement(a, a, levels=-1)
+
+
+def test_fuse_on_reduced_copies_keeps_the_right_candidate_and_despeckle_drops_speckles() -> None:
+    a, b = _shifted((9, 4))
+    right = np.zeros((*a.shape, 2), np.float32)
+    right[..., 0], right[..., 1] = 9, 4
+    half = right.copy()
+    half[:, :160] = 0
+    for levels, size in ((1, 31), (2, 15)):
+        out = large.fuse(a, b, [half, np.zeros_like(right), right], size=size, levels=levels)
+        assert np.median(np.hypot(*(out - right)[30:-30, 30:-30].reshape(-1, 2).T)) == 0
+    speckled = right.copy()
+    speckled[100, 100] = (-30, 20)
+    np.testing.assert_array_equal(large.despeckle(speckled), right)
+    with pytest.raises(FlowdirError, match="levels"):
+        large.fuse(a, b, [right], levels=-1)
+    with pytest.raises(FlowdirError, match="ksize"):
+        large.despeckle(right, ksize=7)
