@@ -1,9 +1,13 @@
 """FlowField: a dense per-pixel displacement field between two frames, and its statistics.
 
-Axes are image axes: ``dx`` to the right, ``dy`` **down** on screen, in pixels,
-from the first frame to the second, so that ``frame0(x, y) ≈ frame1(x + dx, y + dy)``.
+Holds :class:`FlowField`, :class:`FlowStats` (direction, coherence, speed, moving
+share), :class:`Region`, the noise floor and the forward–backward test. Axes are
+image axes: ``dx`` to the right, ``dy`` **down** on screen, in px per pair, from the
+first frame to the second, so that ``frame0(x, y) ≈ frame1(x + dx, y + dy)``.
 Every angle is computed by :mod:`flowdir.motion`; circular means by
-:mod:`flowdir.circular`.
+:mod:`flowdir.circular`. The camera's (global) motion is :mod:`flowdir.camera`'s;
+:class:`CameraMotion`, :func:`classify_camera` and :func:`camera_components` are
+re-exported here.
 """
 
 from __future__ import annotations
@@ -18,9 +22,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import circular, motion
+from .camera import CAMERA_STILL_PX, CameraMotion, _fit_camera, camera_components, classify_camera
 from .motion import FlowdirError
 
 __all__ = [
+    "CAMERA_STILL_PX",
     "CameraMotion",
     "FlowField",
     "FlowStats",
@@ -409,77 +415,6 @@ def grid_regions(shape: tuple[int, int], rows: int, cols: int) -> list[Region]:
 
 
 @dataclass(frozen=True)
-class CameraMotion:
-    """Global image motion fitted to the flow (RANSAC): what the camera did to the scene.
-
-    ``dx``, ``dy`` are the global motion of the image content at the frame centre
-    (px, image axes): a camera panning right makes the scene move left (dx < 0).
-
-    Attributes
-    ----------
-    model : "affine" or "homography"
-    matrix : 3×3 list mapping frame-0 pixel (x, y, 1) to frame 1.
-    dx, dy : background displacement at the frame centre, px.
-    speed : its speed (px/s, or px/frame without dt).
-    direction : its direction under the statistics' reference; NaN when still.
-    rotation : rotation of the image content, counter-clockwise on screen, in ``units``.
-    scale : zoom factor (> 1: the scene grows, the camera moved closer or zoomed in).
-    inlier_fraction : share of sampled pixels that follow the global motion.
-    kind : what the camera did (:func:`classify_camera`): "still" (a fixed camera,
-        at most a small sway), "pan" (translation dominant), "forward" / "backward"
-        (expansion / contraction about a focus: a camera moving along its axis or
-        zooming), "rotation", "complex"; "" when not classified.
-    ambiguous : the still/moving split or the model was unclear (see
-        :func:`flowdir.moving.scene_motion`); the kind is the better guess.
-    background_share : share of textured cells that follow this motion (the
-        background's), NaN when unknown.
-    """
-
-    model: str
-    matrix: list[list[float]]
-    dx: float
-    dy: float
-    speed: float
-    direction: float
-    rotation: float
-    scale: float
-    inlier_fraction: float
-    kind: str = ""
-    ambiguous: bool = False
-    background_share: float = math.nan
-
-    def flow(
-        self, shape: tuple[int, int], step: int = 1
-    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        """The displacement the global motion alone gives each pixel of a ``shape`` grid.
-
-        With ``step`` k the grid samples every k-th pixel: cell (i, j) is pixel (k·j, k·i).
-        """
-        m = np.asarray(self.matrix)
-        if self.model != "homography" or (m[2, 0] == 0 and m[2, 1] == 0 and m[2, 2] == 1):
-            # affine: (A − I)·x + t, as broadcast sums of a row and a column (float32)
-            h, w = shape
-            x = (np.arange(w, dtype=np.float64) * step)[None, :]
-            y = (np.arange(h, dtype=np.float64) * step)[:, None]
-            ox = ((m[0, 0] - 1) * x).astype(np.float32) + (m[0, 1] * y + m[0, 2]).astype(np.float32)
-            oy = (m[1, 0] * x).astype(np.float32) + ((m[1, 1] - 1) * y + m[1, 2]).astype(np.float32)
-            return ox, oy
-        xs, ys = _grid(shape, step)
-        px = m[0, 0] * xs + m[0, 1] * ys + m[0, 2]
-        py = m[1, 0] * xs + m[1, 1] * ys + m[1, 2]
-        if self.model == "homography":
-            pw = m[2, 0] * xs + m[2, 1] * ys + m[2, 2]
-            px, py = px / pw, py / pw
-        return (px - xs).astype(np.float32), (py - ys).astype(np.float32)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        return {
-            k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()
-        }
-
-
-@dataclass(frozen=True)
 class FlowStats:
     """Direction and speed statistics of a flow field (or of a region of it).
 
@@ -641,131 +576,6 @@ def _noise_floor(dx: NDArray, dy: NDArray, mask: NDArray[np.bool_] | None) -> fl
 
 
 _MEDIAN_RESIDUAL_PER_SIGMA = 1.0905
-
-
-#: Image motion (px per pair at the frame's half-diagonal) below which a camera
-#: component (translation, expansion, rotation) counts as absent.
-CAMERA_STILL_PX = 1.0
-
-
-def camera_components(matrix: Any, shape: tuple[int, int]) -> tuple[float, float, float, float]:
-    """Displacements (px) the global motion ``matrix`` (3×3, frame-0 → frame-1 pixels)
-    gives a frame of ``shape`` (H, W): (translation at the centre, expansion and
-    rotation at the half-diagonal radius, the rest of the linear part there).
-
-    Expansion is signed (> 0: the scene grows about the centre). The linear part
-    ``A − I`` splits into isotropic scale (trace/2), rotation (antisymmetric part)
-    and shear (the traceless symmetric rest).
-    """
-    m = np.asarray(matrix, np.float64)
-    h, w = shape
-    c = np.array([(w - 1) / 2, (h - 1) / 2, 1.0])
-    pc = m @ c
-    pc = pc[:2] / pc[2]
-    t = float(math.hypot(pc[0] - c[0], pc[1] - c[1]))
-    r = math.hypot(w, h) / 2
-    a = m[:2, :2] / (m[2, 2] if m[2, 2] else 1.0) - np.eye(2)
-    exp = 0.5 * (a[0, 0] + a[1, 1])
-    rot = 0.5 * (a[1, 0] - a[0, 1])
-    shear = math.hypot(0.5 * (a[0, 0] - a[1, 1]), 0.5 * (a[0, 1] + a[1, 0]))
-    persp = math.hypot(m[2, 0], m[2, 1]) * r * r if m[2, 2] else 0.0
-    return t, float(exp * r), float(abs(rot) * r), float(shear * r + persp)
-
-
-def classify_camera(
-    matrix: Any, shape: tuple[int, int], *, still_px: float = CAMERA_STILL_PX
-) -> str:
-    """The kind of a global motion: "still", "pan", "forward", "backward",
-    "rotation" or "complex".
-
-    Each component's displacement (:func:`camera_components`) is compared; the
-    largest names the kind when it reaches ``still_px`` and is at least 1.5 × every
-    other (else "complex"). An expansion of 2 % per pair on a 640 × 480 frame is
-    8 px at the corners: "forward", however small the translation at the centre.
-    """
-    t, e, r, rest = camera_components(matrix, shape)
-    parts = {"pan": t, "expansion": abs(e), "rotation": r, "complex": rest}
-    name, big = max(parts.items(), key=lambda kv: kv[1])
-    if big < still_px:
-        return "still"
-    if any(v * 1.5 > big for k, v in parts.items() if k != name) or name == "complex":
-        # a pan seen through a slight zoom stays a pan when the translation leads
-        return "complex"
-    if name == "expansion":
-        return "forward" if e > 0 else "backward"
-    return name
-
-
-def _fit_camera(
-    dx: NDArray[np.float32],
-    dy: NDArray[np.float32],
-    mask: NDArray[np.bool_] | None,
-    model: str,
-    threshold: float,
-    reference: str,
-    units: str,
-    dt: float | None,
-    pixel_step: int,
-    full_shape: tuple[int, int],
-) -> CameraMotion | None:
-    """RANSAC fit of the global motion; (dx, dy) sample every ``pixel_step``-th pixel."""
-    h, w = dx.shape
-    step = max(1, int(math.sqrt(h * w / 800)))  # ~800 samples: plenty for 6–8 parameters
-    ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
-    keep = np.ones(ys.shape, bool) if mask is None else mask[ys, xs]
-    ys, xs = ys[keep], xs[keep]
-    if xs.size < 12:
-        return None
-    src = np.stack([xs, ys], 1).astype(np.float32) * pixel_step
-    dst = src + np.stack([dx[ys, xs], dy[ys, xs]], 1)
-    cv2.setRNGSeed(1234)  # RANSAC: the same field gives the same answer
-    if model == "affine":
-        m, inl = cv2.estimateAffine2D(
-            src,
-            dst,
-            method=cv2.RANSAC,
-            ransacReprojThreshold=threshold,
-            maxIters=1000,
-            confidence=0.99,
-        )
-        if m is None:
-            return None
-        m = np.vstack([m, [0.0, 0.0, 1.0]])
-    else:
-        m, inl = cv2.findHomography(src, dst, cv2.RANSAC, threshold, maxIters=1000, confidence=0.99)
-        if m is None:
-            return None
-        m = m / m[2, 2]
-    fh, fw = full_shape
-    c = np.array([(fw - 1) / 2, (fh - 1) / 2, 1.0])
-    pc = m @ c
-    cdx, cdy = pc[0] / pc[2] - c[0], pc[1] / pc[2] - c[1]
-    spd, ang, _ = motion.polar(
-        cdx, cdy, dt=dt, reference=reference, units=units, noise_floor=threshold
-    )
-    rot = float(motion.direction(m[0, 0], m[1, 0], units=units))
-    return CameraMotion(
-        model=model,
-        matrix=m.tolist(),
-        dx=float(cdx),
-        dy=float(cdy),
-        speed=float(spd),
-        direction=float(ang),
-        rotation=rot,
-        scale=float(math.sqrt(abs(np.linalg.det(m[:2, :2])))),
-        inlier_fraction=float(inl.mean()) if inl is not None and inl.size else 0.0,
-        kind=classify_camera(m, full_shape),
-    )
-
-
-@functools.lru_cache(maxsize=16)
-def _grid(shape: tuple[int, int], step: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    h, w = shape
-    xs, ys = np.meshgrid(
-        np.arange(w, dtype=np.float64) * step, np.arange(h, dtype=np.float64) * step
-    )
-    xs.flags.writeable = ys.flags.writeable = False
-    return xs, ys
 
 
 @functools.lru_cache(maxsize=64)

@@ -20,15 +20,21 @@ flow. :class:`Persistence` then keeps only what holds over consecutive pairs, so
 compression flicker, which does not recur at one place, is dropped.
 
 Whole-frame uniform motion (camera sway, a pan) is *camera* motion: pass it as
-``camera`` (a :class:`flowdir.field.CameraMotion`, a ``(dx, dy)`` translation, or
+``camera`` (a :class:`flowdir.camera.CameraMotion`, a ``(dx, dy)`` translation, or
 ``"translation"`` to take the median flow) and only motion relative to it counts.
 Without ``camera`` a panning camera makes every textured pixel move, as it should.
+:func:`scene_motion` decides the camera per pair (:mod:`flowdir.camera` holds that
+decision and its fits) and returns the evidence relative to it.
+
+Holds :class:`MotionEvidence`, :func:`motion_mask`, :func:`frame_noise`,
+:class:`Persistence`, :class:`SceneMotion` and :func:`scene_motion`. Flows are in
+px per pair at full resolution, image axes (x right, y down); the evidence grid's
+cells are ``step`` px; noise σ in gray levels. :data:`MIN_NOISE` is re-exported
+from :mod:`flowdir._cells`.
 """
 
 from __future__ import annotations
 
-import functools
-import math
 import threading
 from collections import deque
 from dataclasses import dataclass
@@ -39,7 +45,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import motion as _motion
-from .field import CameraMotion, FlowField, _fit_camera
+from ._cells import MIN_NOISE, _base, _trimmed_sigma
+from .camera import CameraMotion, _decide, _translation
+from .field import FlowField
 from .motion import FlowdirError
 
 __all__ = [
@@ -51,19 +59,6 @@ __all__ = [
     "motion_mask",
     "scene_motion",
 ]
-
-#: Smallest noise σ (gray levels, of the half-resolution frame difference) ever used.
-#: H.264 leaves most still pixels exactly unchanged (MAD 0); 8-bit rounding alone is
-#: σ ≈ 0.29 per frame, 0.41 for a difference. 0.75 keeps a threshold above that.
-MIN_NOISE = 0.75
-
-# E[x² | |x| ≤ q] for x ~ N(0, 1) with q the 90 % two-sided quantile (1.6449):
-# 1 − 2 q φ(q) / 0.9. The trimmed RMS divided by its root is σ for Gaussian noise.
-_TRIM = 0.9
-_TRIM_Q = 1.6448536269514722
-_TRIM_FACTOR = math.sqrt(
-    1 - 2 * _TRIM_Q * math.exp(-(_TRIM_Q**2) / 2) / math.sqrt(2 * math.pi) / _TRIM
-)
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,37 +147,6 @@ def _down_cached(img: NDArray, step: int) -> NDArray[np.float32]:
     return out
 
 
-@functools.lru_cache(maxsize=8)
-def _base(h: int, w: int, k: int = 1) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """Cell coordinates of every k-th cell of an h × w grid (read-only, cached)."""
-    x, y = np.meshgrid(np.arange(0, w, k, dtype=np.float32), np.arange(0, h, k, dtype=np.float32))
-    x.flags.writeable = y.flags.writeable = False
-    return x, y
-
-
-def _dot(a: NDArray, b: NDArray) -> float:
-    """a · b of two 1-D vectors in float64, without BLAS: OpenBLAS splits a dot of
-    ≥ 10⁴ elements over its threads, and on a loaded machine a 20 µs product then
-    costs milliseconds (more than the rest of a pair's camera decision)."""
-    return float(np.einsum("i,i->", a, b, dtype=np.float64))
-
-
-def _gram(j: NDArray[np.float64], r: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
-    """(jᵀ j, jᵀ r) of a tall Jacobian, single-threaded (OpenCV, einsum: no BLAS)."""
-    return cv2.mulTransposed(j, True), np.einsum("ij,i->j", j, r)
-
-
-def _trimmed_sigma(d: NDArray[np.float32]) -> float:
-    """σ of Gaussian noise from the RMS of the 90 % smallest |d| (movers are the rest)."""
-    a = np.abs(d[::4, ::4] if d.ndim == 2 else d[::4]).ravel()  # every 16th cell is plenty
-    if a.size == 0:
-        return MIN_NOISE
-    k = max(int(_TRIM * a.size) - 1, 0)
-    q = np.partition(a, k)[k]
-    inside = a[a <= q]
-    return float(np.sqrt(np.mean(inside * inside)) / _TRIM_FACTOR)
-
-
 def _fit_gain(f0: NDArray[np.float32], f1: NDArray[np.float32]) -> tuple[float, float]:
     """Robust least squares f1 ≈ g·f0 + o on a subsample (two passes, outliers out)."""
     x = f0[::5, ::5].ravel()
@@ -203,55 +167,6 @@ def _fit_gain(f0: NDArray[np.float32], f1: NDArray[np.float32]) -> tuple[float, 
         r = np.abs(y - (g * x + o))
         keep = r <= max(4.0 * float(r.mean()), 2.0)
     return g, o
-
-
-def _translation(
-    f0: NDArray[np.float32], f1: NDArray[np.float32], fx: NDArray, fy: NDArray
-) -> tuple[np.float32, np.float32]:
-    """The global translation (cells) frame0 → frame1: the median flow on textured cells,
-    refined by two robust Gauss–Newton steps on the frames themselves.
-
-    The plain median of a DIS flow over a flat car park was off by 0.3 px, enough for
-    every high-contrast static edge to "move" under a camera that sways 0.5 px a pair.
-    """
-    # Every second cell each way (inside a 2-cell margin) is plenty for two unknowns.
-    k = 3
-    inner = (slice(2, -2, k), slice(2, -2, k))
-    a = (f0[2:-2, 3:-1][::k, ::k] - f0[2:-2, 1:-3][::k, ::k]) * np.float32(0.5)
-    b = (f0[3:-1, 2:-2][::k, ::k] - f0[1:-3, 2:-2][::k, ::k]) * np.float32(0.5)
-    a = a.ravel()
-    b = b.ravel()
-    ref = f0[inner].ravel()
-    g2 = a * a + b * b
-    q = int(0.75 * g2.size)
-    strong = g2 >= np.partition(g2, q)[q]
-    tx = float(np.median(fx[inner].ravel()[strong]))
-    ty = float(np.median(fy[inner].ravel()[strong]))
-    bx, by = _base(*f0.shape, 1)
-    px, py = bx[inner], by[inner]
-    for _ in range(2):
-        wf = cv2.remap(
-            f1,
-            px + np.float32(tx),
-            py + np.float32(ty),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        ).ravel()
-        r = wf - ref
-        r -= np.float32(r.mean())  # an offset change is no motion
-        keep = np.abs(r) <= max(3.0 * _trimmed_sigma(r), 1.0)  # movers out
-        ak, bk, rk = a[keep], b[keep], r[keep]
-        m = np.array([[_dot(ak, ak), _dot(ak, bk)], [_dot(ak, bk), _dot(bk, bk)]], np.float64)
-        if m[0, 0] + m[1, 1] < 1.0:
-            break
-        if np.linalg.cond(m) > 1e6:
-            break
-        # wf(x + δ) ≈ wf + ∇f·δ, and ∇wf ≈ ∇f0 for small residual motion
-        dx, dy = np.linalg.solve(m, -np.array([_dot(ak, rk), _dot(bk, rk)], np.float64))
-        tx, ty = tx + float(dx), ty + float(dy)
-        if abs(dx) + abs(dy) < 0.01:
-            break
-    return np.float32(tx), np.float32(ty)
 
 
 def frame_noise(frame0: Any, frame1: Any, *, step: int = 2) -> float:
@@ -661,150 +576,6 @@ class SceneMotion:
     still_share: float
 
 
-def _sway(
-    f0: NDArray[np.float32],
-    f1: NDArray[np.float32],
-    fx: NDArray,
-    fy: NDArray,
-    keep: NDArray[np.bool_],
-    k: int = 3,
-) -> NDArray[np.float64]:
-    """Affine motion (2 × 3, cells) frame0 → frame1 of the cells ``keep`` (the still
-    background), refined on the frames by robust Gauss–Newton from their median flow.
-
-    A camera that sways is not a pure translation: a slight roll or zoom moves the
-    corners by a fraction of a pixel the other way, enough for a static high-contrast
-    edge to "move" under a translation null (the car park's alerts at 0.16 s, 28.7 s).
-    """
-    h, w = f0.shape
-    m = np.zeros((2, 3))
-    inner = (slice(2, h - 2, k), slice(2, w - 2, k))
-    sel = keep[inner]
-    a = ((f0[2:-2:k, 3:-1:k] - f0[2:-2:k, 1:-3:k]) * np.float32(0.5))[sel]
-    b = ((f0[3:-1:k, 2:-2:k] - f0[1:-3:k, 2:-2:k]) * np.float32(0.5))[sel]
-    if a.size < 24:
-        return m
-    m[0, 2] = float(np.median(fx[inner][sel]))
-    m[1, 2] = float(np.median(fy[inner][sel]))
-    bx, by = _base(h, w, 1)
-    px, py = bx[inner][sel], by[inner][sel]
-    cx, cy = (w - 1) / 2, (h - 1) / 2
-    xc, yc = (px - cx) / w, (py - cy) / w  # centred, scaled: a well-conditioned system
-    ref = f0[inner][sel]
-    jac = np.stack([a, a * xc, a * yc, b, b * xc, b * yc], 1).astype(np.float64)
-    p = np.array([m[0, 2], 0.0, 0.0, m[1, 2], 0.0, 0.0])  # about the centre, per width
-    for _ in range(3):
-        ux = p[0] + p[1] * xc + p[2] * yc
-        uy = p[3] + p[4] * xc + p[5] * yc
-        wf = cv2.remap(
-            f1,
-            (px + ux).astype(np.float32).reshape(1, -1),
-            (py + uy).astype(np.float32).reshape(1, -1),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        ).ravel()
-        r = wf - ref
-        r -= np.float32(np.median(r))
-        ok = np.abs(r) <= max(3.0 * _trimmed_sigma(r), 1.0)
-        hm, jr = _gram(jac[ok], r[ok].astype(np.float64))
-        if np.trace(hm) < 1.0 or np.linalg.cond(hm) > 1e8:
-            break
-        d = np.linalg.solve(hm, -jr)
-        p += d
-        if abs(d[0]) + abs(d[3]) < 0.01:
-            break
-    # back to x' = A x + t in cells: u = p0 + p1 (x − cx)/w + p2 (y − cy)/w
-    m[0] = [p[1] / w, p[2] / w, p[0] - (p[1] * cx + p[2] * cy) / w]
-    m[1] = [p[4] / w, p[5] / w, p[3] - (p[4] * cx + p[5] * cy) / w]
-    return m
-
-
-def _expansion(
-    fx: NDArray, fy: NDArray, cells: NDArray[np.bool_], k: int = 2
-) -> tuple[int, float] | None:
-    """Whether the moving cells' flow radiates from one point in (or near) the frame:
-    (+1 outward / −1 inward, the magnitude-weighted share of radial cells), or None.
-
-    A camera moving along its axis makes every static point move along the line
-    from the focus of expansion (FOE), by an amount that depends on its depth: no
-    affine model fits a dashcam's flow, but the directions still meet at the FOE.
-    The FOE is the least-squares point nearest every cell's flow line; parallel
-    flows (a pan, a car crossing the view) leave it undefined: None. A cell is
-    radial when its flow is within 30° of the FOE → cell direction (or its
-    opposite); the cells must lie around the FOE (4 of 8 octants: below a horizon will do).
-    """
-    h, w = fx.shape
-    sel = cells[::k, ::k]
-    if np.count_nonzero(sel) < 50:
-        return None
-    ys, xs = np.nonzero(sel)
-    xs, ys = (xs * k).astype(np.float64), (ys * k).astype(np.float64)
-    u, v = fx[::k, ::k][sel].astype(np.float64), fy[::k, ::k][sel].astype(np.float64)
-    mag = np.hypot(u, v)
-    nx, ny = -v / mag, u / mag
-    wgt = mag
-    wx, wy = wgt * nx, wgt * ny
-    a = np.array([[_dot(wx, nx), _dot(wx, ny)], [_dot(wx, ny), _dot(wy, ny)]])
-    c = nx * xs + ny * ys
-    rhs = np.array([_dot(wx, c), _dot(wy, c)])
-    ev = np.linalg.eigvalsh(a)
-    if ev[0] < 0.05 * ev[1]:
-        return None
-    foe = np.linalg.solve(a, rhs)
-    if not (-0.25 * w <= foe[0] <= 1.25 * w and -0.25 * h <= foe[1] <= 1.25 * h):
-        return None
-    rx, ry = xs - foe[0], ys - foe[1]
-    rr = np.hypot(rx, ry)
-    ok = rr > 2
-    cos = (u * rx + v * ry)[ok] / (mag[ok] * rr[ok])
-    wm = mag[ok]
-    tot = float(wm.sum())
-    out = float(wm[cos > 0.866].sum()) / tot
-    inw = float(wm[cos < -0.866].sum()) / tot
-    octant = ((np.arctan2(ry[ok], rx[ok]) + np.pi) / (np.pi / 4)).astype(int) % 8
-    cover = np.bincount(octant, minlength=8) >= max(3, 0.02 * octant.size)
-    if cover.sum() < 4:
-        return None
-    share, sign = (out, 1) if out >= inw else (inw, -1)
-    return (sign, share) if share >= 0.6 else None
-
-
-def _spread(cells: NDArray[np.bool_]) -> bool:
-    """Whether ``cells`` lie around the frame: in at least 3 of its 4 quadrants (each
-    with ≥ 0.5 % of its cells), as a still background around a big mover does; a
-    static overlay (a logo, a timestamp) over a pan sits in one place."""
-    h, w = cells.shape
-    qs = [cells[: h // 2, : w // 2], cells[: h // 2, w // 2 :], cells[h // 2 :, : w // 2]]
-    qs.append(cells[h // 2 :, w // 2 :])
-    return sum(float(q.mean()) >= 0.005 for q in qs if q.size) >= 3
-
-
-def _camera_from(
-    m_cells: NDArray[np.float64], step: int, full: tuple[int, int], kind: str, **kw: Any
-) -> CameraMotion:
-    """A CameraMotion (full-resolution pixels) from a 2 × 3 displacement matrix in cells."""
-    m = np.eye(3)
-    m[:2, :2] += m_cells[:, :2]
-    m[:2, 2] = m_cells[:, 2] * step
-    fh, fw = full
-    c = np.array([(fw - 1) / 2, (fh - 1) / 2, 1.0])
-    pc = m @ c
-    dx, dy = float(pc[0] - c[0]), float(pc[1] - c[1])
-    return CameraMotion(
-        model="affine",
-        matrix=m.tolist(),
-        dx=dx,
-        dy=dy,
-        speed=math.nan,  # filled by the caller, who knows dt and the reference
-        direction=math.nan,
-        rotation=float(_motion.direction(m[0, 0], m[1, 0])),
-        scale=float(math.sqrt(abs(np.linalg.det(m[:2, :2])))),
-        inlier_fraction=math.nan,
-        kind=kind,
-        **kw,
-    )
-
-
 def scene_motion(
     frame0: Any,
     frame1: Any,
@@ -830,11 +601,11 @@ def scene_motion(
     2. ``still_share`` ≥ ``still_band[1]``, and no global model (below) explains
        the still cells as part of a larger motion: the camera is **still**. Its
        sway, an affine motion fitted on the still cells on the frames themselves
-       (:func:`_sway`, sub-pixel), is the null.
+       (:func:`flowdir.camera._sway`, sub-pixel), is the null.
     3. Otherwise (``camera`` given) the global motion is fitted with RANSAC on the
-       textured cells (:func:`flowdir.field._fit_camera`, the same fit
+       textured cells (:func:`flowdir.camera._fit_camera`, the same fit
        :meth:`FlowField.statistics` uses) and classified
-       (:func:`flowdir.field.classify_camera`): "pan", "forward" (a dashcam:
+       (:func:`flowdir.camera.classify_camera`): "pan", "forward" (a dashcam:
        expansion about a focus, whose still centre does not make it a still
        camera because the expansion model explains those cells too),
        "backward", "rotation", "complex". A fit whose inliers cover most still
@@ -894,99 +665,21 @@ def scene_motion(
     fx, fy, valid = _flow_grid(flow, (h, w), step)
     dt = flow.dt if isinstance(flow, FlowField) else None
 
-    gxx = np.zeros((h, w), np.float32)
-    gxx[:, 1:-1] = (f0[:, 2:] - f0[:, :-2]) * np.float32(0.5)
-    gyy = np.zeros((h, w), np.float32)
-    gyy[1:-1] = (f0[2:] - f0[:-2]) * np.float32(0.5)
-    textured = gxx * gxx + gyy * gyy >= np.float32(9.0)
-    if valid is not None:
-        textured &= valid
-    n_tex = int(np.count_nonzero(textured))
-    sf = np.float32(still_flow / step)
-    near = (fx * fx + fy * fy < sf * sf) & textured
-    share = float(np.count_nonzero(near)) / n_tex if n_tex else 1.0
-
-    lo, hi = still_band
-    kind, ambiguous, moving_cam, support = "still", False, False, share
-    fitted: CameraMotion | None = None
-
-    def fit() -> CameraMotion | None:
-        kk = 2 if h * w > 4000 else 1
-        return _fit_camera(
-            fx[::kk, ::kk] * step,
-            fy[::kk, ::kk] * step,
-            textured[::kk, ::kk],
-            camera,  # type: ignore[arg-type]
-            max(2.0 * still_flow, 1.0),
-            reference,
-            "deg",
-            dt,
-            step * kk,
-            g0.shape,
-        )
-
-    if camera is not None and n_tex >= 24 and share < 0.6:
-        # 1. a camera moving along its axis: flow radiating from a focus in the frame
-        radial = _expansion(fx, fy, textured & ~near)
-        if radial is not None and (share < hi or radial[1] >= 0.85):
-            moving_cam = True
-            kind = "forward" if radial[0] > 0 else "backward"
-            ambiguous = radial[1] < 0.7
-            fitted = fit()
-            moving_cam = fitted is not None
-            support = fitted.inlier_fraction if fitted is not None else share
-        else:
-            # 2. one global motion (RANSAC) against the still background
-            fitted = fit()
-            inl = math.nan if fitted is None else fitted.inlier_fraction
-            spread = _spread(near)
-            if fitted is None or fitted.kind == "still":
-                ambiguous = share < lo and fitted is None
-            elif share >= hi:
-                # still background holds; a rival of similar support makes it a split
-                ambiguous = inl >= 0.5 * share
-            elif share >= lo or (share >= 0.5 * lo and spread):
-                # little still, but around the frame (a car filling the view): a fixed
-                # camera whose background the mover hides; said to be unsure
-                ambiguous = True
-                if not spread and inl >= share + 0.3:
-                    moving_cam, kind, support = True, fitted.kind, inl
-            else:
-                moving_cam, kind, support = True, fitted.kind, inl
-                ambiguous = inl < min_inliers
-
-    if moving_cam:
-        cam = CameraMotion(
-            **{
-                **fitted.__dict__,
-                "kind": kind,
-                "ambiguous": bool(ambiguous),
-                "background_share": support,
-            }
-        )
-        null: Any = cam
-    else:
-        # (every 3rd cell: sampling the sway sparser, every 4th, left 131 moving cells
-        # on a still car-park pair)
-        m = _sway(f0, f1, fx, fy, near)
-        cam = _camera_from(
-            m, step, g0.shape, "still", ambiguous=bool(ambiguous), background_share=share
-        )
-        if float(np.abs(m[:, :2]).max()) * max(h, w) < 0.05:
-            null = (float(m[0, 2]) * step, float(m[1, 2]) * step)  # a translation: cheaper
-        else:
-            null = cam
-        spd, ang, _ = _motion.polar(
-            cam.dx, cam.dy, dt=dt, reference=reference, noise_floor=still_flow
-        )
-        cam = CameraMotion(
-            **{
-                **cam.__dict__,
-                "speed": float(spd),
-                "direction": float(ang),
-                "inlier_fraction": share,
-            }
-        )
+    cam, null, share = _decide(
+        f0,
+        f1,
+        fx,
+        fy,
+        valid,
+        camera,
+        step,
+        g0.shape,
+        dt,
+        still_flow=still_flow,
+        still_band=still_band,
+        min_inliers=min_inliers,
+        reference=reference,
+    )
     opts = {"window": 5, "threshold": 2.0, "explained": 0.5, "min_flow": 0.25, "grow": 2}
     unknown = set(mask_options) - set(opts)
     if unknown:
