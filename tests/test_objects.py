@@ -218,3 +218,105 @@ def test_track_against_expected_direction():
     assert abs(t.trajectory_direction) == pytest.approx(180.0, abs=1e-6)
     assert t.flow_direction == pytest.approx(180.0)
     assert len(t.trail) == 30
+
+
+# --- fragments of one body, travel direction (issue 12) -------------------------------
+
+
+def _det(x, y, w, h, vx, vy):
+    """A detection: box (x, y, w, h) top-left, px, moving (vx, vy) px/s."""
+    from flowdir.objects.segment import MovingObject
+
+    return MovingObject(
+        (x, y, w, h), float(w * h), (x + w / 2, y + h / 2), vx, vy, float(np.hypot(vx, vy)),
+        0.0, 1.0, 1.0, 0.1, 0.1, 25, 4,
+    )  # fmt: skip
+
+
+def test_fragment_of_a_confirmed_body_is_absorbed_not_confirmed():
+    """A rear half that appears 20 px behind a confirmed car (same speed up the screen,
+    a flow velocity off sideways as a small fragment's is) never gets its own id."""
+    tr = Tracker(min_hits=3)
+    for k in range(12):
+        y = 300 - 4 * k  # 100 px/s up at 25 fps
+        dets = [_det(100, y, 60, 50, 0.0, -100.0)]
+        if k >= 4:
+            dets.append(_det(105, y + 70, 50, 40, 35.0, -95.0))
+        tr.update(dets, t=k * 0.04)
+    assert [t.id for t in tr.tracks] == [1]
+
+
+def test_two_cars_one_behind_the_other_at_different_speeds_stay_two():
+    tr = Tracker(min_hits=3)
+    for k in range(12):
+        tr.update(
+            [_det(100, 300 - 4 * k, 60, 50, 0, -100), _det(100, 380 - 3 * k, 60, 50, 0, -75)],
+            t=k * 0.04,
+        )
+    assert [t.id for t in tr.tracks] == [1, 2]
+
+
+def test_opposite_neighbours_are_never_one_body():
+    tr = Tracker(min_hits=3)
+    for k in range(12):
+        tr.update(
+            [_det(100, 300 - 4 * k, 60, 50, 0, -100), _det(100, 200 + 4 * k, 60, 50, 0, 100)],
+            t=k * 0.04,
+        )
+    assert [t.id for t in tr.tracks] == [1, 2]
+
+
+def test_confirmed_fragments_moving_together_merge_and_count_once():
+    """Front and rear halves of one body confirmed as two tracks (the rear's flow read
+    too slow at first, so it was not absorbed) merge once they have moved alike for
+    merge_after pairs; the line counts the body once, with the older track's id."""
+    from flowdir.objects.stage import ObjectStage
+
+    st = ObjectStage([CountingLine("H", 0, 180, 639, 180)])
+    for k in range(40):
+        y = 300 - 5 * k  # 125 px/s up
+        dets = [_det(100, y, 60, 50, 0, -125), _det(100, y + 70, 60, 40, 0, -60 if k < 6 else -125)]
+        st.update(dets, t=k * 0.04, dt=0.04)
+    st.finish()
+    assert st.tracker.merges == [(2, 1)]
+    assert [t.id for t in st.tracker.tracks] == [1]
+    assert st.counter.counts("H") == (1, 0)
+
+
+def test_merge_keeps_one_crossing_when_both_fragments_counted():
+    c = LineCounter([CountingLine("H", 0, 100, 200, 100)], settle=1)
+    for k, y in enumerate([120, 110, 95, 90]):
+        c.update([(1, (50.0, float(y))), (2, (50.0, float(y + 30)))], t=k * 0.1)
+    c.update([(1, (50.0, 80.0)), (2, (50.0, 90.0))], t=0.4)  # 2 crosses too
+    assert c.counts("H") == (2, 0)
+    removed = c.alias(2, 1)
+    assert len(removed) == 1 and c.counts("H") == (1, 0)
+    c.update([(1, (50.0, 70.0))], t=0.5)
+    assert c.counts("H") == (1, 0)
+
+
+def test_crossing_against_the_tracks_travel_does_not_count():
+    """A walker going right (+x) whose limb fragment swings back across a vertical line:
+    the track's life says it goes right, so the leftward crossing counts nothing, and
+    the rightward one counts once."""
+    from flowdir.objects.tracks import Track
+
+    c = LineCounter([CountingLine("V", 100, 0, 100, 200)], settle=1)
+    tr = Track(_det(60, 90, 20, 20, 50.0, 0.0), 0.0, 10, "right-ccw")
+    tr.id = 1
+    xs = [80, 92, 104, 112, 96, 90, 104, 118]  # crosses right, jumps back, right again
+    for k, x in enumerate(xs[1:], start=1):
+        tr.correct(_det(x - 10, 90, 20, 20, 50.0, 0.0), k * 0.1, 0.1)
+        tr.kf.statePost[0, 0] = x  # the centroid, as measured
+        c.update([tr], t=k * 0.1)
+    assert c.counts("V") == (1, 0)
+
+
+def test_crossing_waits_until_the_track_has_travelled():
+    """A track first seen just before the line counts its crossing once it has gone far
+    enough, even though it was already on the far side then."""
+    c = LineCounter([CountingLine("H", 0, 100, 200, 100)], settle=1)
+    ys = [104, 98, 94, 90, 80, 70]
+    for k, y in enumerate(ys):
+        c.update([(1, (50.0, float(y)))], t=k * 0.1, ready=lambda item, k=k: k >= 4)
+    assert c.counts("H") == (1, 0)

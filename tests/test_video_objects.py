@@ -231,3 +231,21 @@ def test_no_objects_turns_them_off(tmp_path, clips):
     assert flux[0]["px2"] > 0 and flux[1]["px2"] > 0  # the flux needs no objects
     with pytest.raises(OptionError):
         analyze_video(clips[23], objects=False, objects_out=tmp_path / "o.csv")
+
+
+@pytest.mark.parametrize("crf", [18, 35])
+def test_big_low_texture_cars_one_track_each_counts_exact(tmp_path, crf):
+    """ObjectScene.cars: big low-texture cars (front and rear halves, windows, shadows,
+    an exposure dip) are one track per car and the line counts equal the truth."""
+    scene = ObjectScene.cars()
+    clip = scene.write(tmp_path / f"cars{crf}.mp4", crf=crf)
+    lines = scene.cars_lines()
+    opts = AnalysisOptions.parse(
+        {"method": "fast", "line": [f"{ln.name}={ln.x1},{ln.y1},{ln.x2},{ln.y2}" for ln in lines]}
+    )
+    s = analyze_video(str(clip), opts, keep_rows=False).summary
+    truth = scene.crossings(lines)
+    got = {c["heading_deg"]: c["count"] for c in s["lines"][0]["crossings"]}
+    want = {h: sum(1 for c in truth if c["heading_deg"] == h) for h in got}
+    assert got == want
+    assert len(s["tracks"]) == len(scene.objects), s["tracks"]

@@ -9,8 +9,12 @@ heading 1 its opposite. A vertical line drawn downwards counts 0° and 180°
 :class:`LineCounter` counts tracks (:mod:`flowdir.objects.tracks`) whose centroid
 path crosses the segment, each track at most once per heading; a crossing counts
 once the track has stayed ``settle`` updates on the far side, so jitter back and
-forth at the line counts nothing extra. :meth:`CountingLine.flux` measures, with
-no objects at all, the moving area that crosses each way per second (px²/s): for
+forth at the line counts nothing extra. A crossing counts only when it goes the
+way the track travels over its life (its displacement since it was first seen and
+the mean of its flow velocities both point across the line that way): a limb that
+swings back, or a centroid that jumps back when a box grows, counts nothing.
+Tracks merged as fragments of one body (:meth:`LineCounter.alias`) count once.
+:meth:`CountingLine.flux` measures, with no objects at all, the moving area that crosses each way per second (px²/s): for
 crowds too dense to split.
 """
 
@@ -18,7 +22,8 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -179,6 +184,23 @@ class Crossing:
     time: float
 
 
+def _travel(item: Any, pos: tuple[float, float]) -> tuple[tuple[float, float], ...]:
+    """A track's life so far: its displacement since first seen and its mean flow
+    velocity (image axes); nothing for a bare (id, position)."""
+    hist = getattr(item, "history", None)
+    if not hist:
+        return ()
+    h0 = hist[0]
+    n = len(hist)
+    flow = (sum(r["vx"] for r in hist) / n, sum(r["vy"] for r in hist) / n)
+    return (pos[0] - h0["x"], pos[1] - h0["y"]), flow
+
+
+def _goes(travel: tuple[tuple[float, float], ...], normal: tuple[float, float], s: float) -> bool:
+    """Whether every vector of ``travel`` points to side ``s`` of a line with ``normal``."""
+    return all((vx * normal[0] + vy * normal[1]) * s > 0 for vx, vy in travel)
+
+
 @dataclass
 class _Side:
     settled: float = 0.0  # −1, +1, or 0 before the track was first seen off the line
@@ -186,7 +208,6 @@ class _Side:
     cross_time: float | None = None
     last: tuple[float, float] | None = None
     last_t: float = 0.0
-    counted: set[int] = field(default_factory=set)
 
 
 class LineCounter:
@@ -232,9 +253,13 @@ class LineCounter:
         self.crossings: list[Crossing] = []
         self.flux_area = {ln.name: [0.0, 0.0] for ln in self.lines}  # px² each way
         self._state: dict[tuple[str, int], _Side] = {}
+        self._counted: dict[tuple[str, int], set[int]] = {}  # (line, root id) → headings
+        self._root: dict[int, int] = {}  # merged track id → the id it was merged into
         self._headings = {ln.name: ln.headings(reference=reference) for ln in self.lines}
 
-    def update(self, positions: Any, *, t: float) -> list[Crossing]:
+    def update(
+        self, positions: Any, *, t: float, ready: Callable[[Any], bool] | None = None
+    ) -> list[Crossing]:
         """Feed this pair's track positions; returns the crossings counted now.
 
         Parameters
@@ -244,11 +269,15 @@ class LineCounter:
             gives its ``id`` and ``position``).
         t : float
             Time of the pair, seconds.
+        ready : callable, optional
+            ``ready(item)``: whether a track may count a crossing yet (e.g. it has
+            travelled far enough); a crossing waits on the far side until it may.
         """
         new: list[Crossing] = []
         for item in positions:
             tid, pos = (item.id, item.position) if hasattr(item, "position") else item
             pos = (float(pos[0]), float(pos[1]))
+            travel = _travel(item, pos)
             for ln in self.lines:
                 st = self._state.setdefault((ln.name, tid), _Side())
                 d = float(ln.side(*pos))
@@ -264,10 +293,17 @@ class LineCounter:
                         st.settled, st.pending = s, 0
                     else:
                         st.pending += 1
-                        if st.pending >= self.settle:
-                            heading = 0 if s > 0 else 1
-                            if heading not in st.counted:
-                                st.counted.add(heading)
+                        heading = 0 if s > 0 else 1
+                        counted = self._counted.setdefault((ln.name, self.root(tid)), set())
+                        if (
+                            st.pending >= self.settle
+                            and heading not in counted
+                            and not (_goes(travel, ln.normal, s) and (ready is None or ready(item)))
+                        ):
+                            pass  # on the far side, not (yet) going that way: wait
+                        elif st.pending >= self.settle:
+                            if heading not in counted:
+                                counted.add(heading)
                                 c = Crossing(
                                     ln.name,
                                     tid,
@@ -282,6 +318,40 @@ class LineCounter:
                     st.pending, st.cross_time = 0, None
                 st.last, st.last_t = pos, t
         return new
+
+    def root(self, tid: int) -> int:
+        """The track a (possibly merged) track id now belongs to."""
+        while tid in self._root:
+            tid = self._root[tid]
+        return tid
+
+    def alias(self, young: int, old: int) -> list[Crossing]:
+        """Track ``young`` was merged into ``old`` (fragments of one body): from now on
+        they count as one. A heading both already counted on a line keeps only the
+        older crossing; one only ``young`` counted is kept as ``old``'s. Returns the
+        crossings removed."""
+        young, old = self.root(young), self.root(old)
+        if young == old:
+            return []
+        self._root[young] = old
+        removed: list[Crossing] = []
+        kept: list[Crossing] = []
+        for c in self.crossings:
+            if c.track_id != young:
+                kept.append(c)
+                continue
+            mine = self._counted.setdefault((c.line, old), set())
+            if c.heading in mine:
+                removed.append(c)
+            else:
+                mine.add(c.heading)
+                kept.append(Crossing(c.line, old, c.heading, c.heading_deg, c.time))
+        self.crossings = kept
+        for ln in self.lines:
+            self._counted.setdefault((ln.name, old), set()).update(
+                self._counted.pop((ln.name, young), set())
+            )
+        return removed
 
     def add_flux(
         self, flow: FlowField, *, mask: NDArray[np.bool_] | None = None, floor: float = 0.5

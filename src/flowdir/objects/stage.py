@@ -108,6 +108,7 @@ class ObjectStage:
         self._bins: dict[tuple[str, int, int], float] = {}  # (line, heading, bin) → px²
         self._time: dict[int, float] = {}  # bin → analysed seconds in it
         self._end = 0.0
+        self._merged = 0  # tracker merges passed on to the counter
 
     def update(
         self,
@@ -121,8 +122,10 @@ class ObjectStage:
         still pair) and each line's flux (px²/s each way). Returns the confirmed tracks
         matched now and the crossings counted now."""
         live = self.tracker.update(objects, t=t) if self.tracking else []
-        movers = [tr for tr in live if travelled(tr)]
-        crossings = self.counter.update(movers, t=t) if self.counter.lines else []
+        while self._merged < len(self.tracker.merges):  # fragments of one body count once
+            self.counter.alias(*self.tracker.merges[self._merged])
+            self._merged += 1
+        crossings = self.counter.update(live, t=t, ready=travelled) if self.counter.lines else []
         b = int(math.floor(t / self.count_bin))
         self._time[b] = self._time.get(b, 0.0) + dt
         self._end = max(self._end, t + dt)
@@ -220,6 +223,7 @@ class ObjectStage:
                     "direction_deg": _num(tr.flow_direction),
                     "trajectory_direction_deg": _num(tr.trajectory_direction),
                     "speed": _num(tr.speed),
+                    "merged_ids": list(tr.merged_ids),
                 }
             )
         return out

@@ -16,6 +16,17 @@ Life: a track is born tentative, is confirmed (and only then gets its id, 1, 2, 
 after ``min_hits`` matched pairs in a row, and ends after ``max_misses``
 consecutive pairs without a match (counted in pairs: at 25 fps the default 5 is
 0.2 s). A tentative track that misses once is dropped.
+
+Fragments: a big low-texture body (a car seen from above) can break into pieces
+that each look like an object — its front and rear halves, a windscreen. Two tracks
+are *one body* (:func:`one_body`) when they move alike (velocities within 15 % of
+the faster) and their boxes overlap, or lie one behind the other along the motion
+with a gap under half the longer box, side by side across it. A tentative track
+that is one body with a confirmed track is absorbed into it (the confirmed track's
+box grows to cover both) and never confirmed on its own; a confirmed track that
+stays one body with an older confirmed track for ``merge_after`` pairs in a row is
+merged into it (:attr:`Tracker.merges` records ``(younger id, older id)``; the
+younger leaves :attr:`Tracker.tracks`, the older lists it in ``merged_ids``).
 """
 
 from __future__ import annotations
@@ -33,7 +44,7 @@ from .. import circular, motion
 from ..motion import FlowdirError
 from .segment import MovingObject, agree, merge
 
-__all__ = ["Track", "Tracker"]
+__all__ = ["Track", "Tracker", "one_body"]
 
 _BIG = 1e6
 
@@ -65,6 +76,7 @@ class Track:
 
     def __init__(self, obj: MovingObject, t: float, trail: int, reference: str) -> None:
         self.id = 0
+        self.merged_ids: list[int] = []
         self.last = obj
         self.hits = 1
         self.misses = 0
@@ -218,7 +230,19 @@ class Track:
             "flow_direction": num(self.flow_direction),
             "trajectory_direction": num(self.trajectory_direction),
             "trail": [list(p) for p in self.trail],
+            "merged_ids": list(self.merged_ids),
         }
+
+    def cover(self, other: Track) -> None:
+        """Grow the filtered box to the union of this box and ``other``'s (absorbing it);
+        the velocity stays this track's."""
+        ax, ay, aw, ah = self.box
+        bx, by, bw, bh = other.box
+        x0, y0 = min(ax, bx), min(ay, by)
+        x1, y1 = max(ax + aw, bx + bw), max(ay + ah, by + bh)
+        s = self.kf.statePost
+        s[0, 0], s[1, 0], s[2, 0], s[3, 0] = (x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0
+        self.kf.statePost = s
 
 
 class Tracker:
@@ -262,8 +286,14 @@ class Tracker:
         iou_weight: float = 0.5,
         gate_px: float = 16.0,
         reference: str = "right-ccw",
+        merge_after: int = 3,
     ) -> None:
-        for name, v in (("min_hits", min_hits), ("max_misses", max_misses), ("trail", trail)):
+        for name, v in (
+            ("min_hits", min_hits),
+            ("max_misses", max_misses),
+            ("trail", trail),
+            ("merge_after", merge_after),
+        ):
             if not isinstance(v, int) or v < 1:
                 raise FlowdirError(f"{name} must be a whole number ≥ 1; got {v!r}")
         if not 0 <= iou_weight <= 1:
@@ -273,6 +303,10 @@ class Tracker:
         self.reference = reference
         self.live: list[Track] = []
         self.finished: list[Track] = []
+        self.merge_after = merge_after
+        #: (younger id, older id) of every confirmed track merged into an older one
+        self.merges: list[tuple[int, int]] = []
+        self._together: dict[tuple[int, int], int] = {}  # pairs in a row as one body
         self._next_id = 1
         self._t: float | None = None
 
@@ -305,6 +339,10 @@ class Tracker:
                         self.finished.append(tr)
                     continue
             if not tr.confirmed and tr.hits >= self.min_hits:
+                host = self._host(tr, dt)
+                if host is not None:  # a piece of a confirmed body: absorbed
+                    host.cover(tr)
+                    continue
                 tr.id, self._next_id = self._next_id, self._next_id + 1
             keep.append(tr)
         used = set(matched_o)
@@ -314,8 +352,37 @@ class Tracker:
                 if self.min_hits <= 1:
                     nt.id, self._next_id = self._next_id, self._next_id + 1
                 keep.append(nt)
-        self.live = keep
+        self.live = self._merge(keep, dt)
         return [tr for tr in self.live if tr.confirmed and tr.misses == 0]
+
+    def _host(self, tr: Track, dt: float) -> Track | None:
+        """The oldest live confirmed track that ``tr`` is one body with, if any."""
+        for c in sorted((c for c in self.live if c.confirmed), key=lambda c: c.id):
+            if c is not tr and one_body(c, tr, dt, speed_tol=0.25, max_cos=0.5):
+                return c
+        return None
+
+    def _merge(self, live: list[Track], dt: float) -> list[Track]:
+        """Merge each confirmed track that has been one body with an older confirmed
+        track for ``merge_after`` pairs in a row into the older one."""
+        conf = sorted((t for t in live if t.confirmed and t.misses == 0), key=lambda t: t.id)
+        now: dict[tuple[int, int], int] = {}
+        gone: set[int] = set()
+        for j, young in enumerate(conf):
+            for old in conf[:j]:
+                if old.id in gone or not one_body(old, young, dt):
+                    continue
+                key = (young.id, old.id)
+                now[key] = self._together.get(key, 0) + 1
+                if now[key] >= self.merge_after:
+                    old.cover(young)
+                    old.merged_ids += [young.id, *young.merged_ids]
+                    old.hits += young.hits
+                    self.merges.append((young.id, old.id))
+                    gone.add(young.id)
+                    break
+        self._together = {k: v for k, v in now.items() if k[0] not in gone}
+        return [t for t in live if t.id not in gone]
 
     def finish(self) -> list[Track]:
         """End every live track; returns all confirmed tracks."""
@@ -371,6 +438,43 @@ class Tracker:
         rows, cols = linear_sum_assignment(cost)
         ok = cost[rows, cols] < _BIG
         return rows[ok].tolist(), cols[ok].tolist()
+
+
+def one_body(
+    a: Track, b: Track, dt: float, *, speed_tol: float = 0.15, max_cos: float = 0.87
+) -> bool:
+    """Whether tracks ``a`` and ``b`` look like pieces of one rigid body now: both
+    move (over half a pixel in ``dt``), ``b`` goes ``a``'s way (within acos
+    ``max_cos``: 30°) at ``a``'s speed along it (within ``speed_tol``; the component
+    across is ignored: a small fragment's flow suffers the aperture problem), and
+    their boxes overlap or lie one behind the other
+    along the motion (gap under half the longer box along it) while overlapping by at
+    least half the narrower across it."""
+    avx, avy = a.velocity
+    bvx, bvy = b.velocity
+    sa, sb = math.hypot(avx, avy), math.hypot(bvx, bvy)
+    if min(sa, sb) * max(dt, 1e-3) <= 0.5:
+        return False
+    ux, uy = avx / sa, avy / sa  # ``a``'s way (the older, better measured track)
+    along = bvx * ux + bvy * uy  # ``b``'s speed that way
+    if along < max_cos * sb or abs(along - sa) > speed_tol * max(sa, along):
+        return False
+
+    def span(box: tuple[float, ...], dx: float, dy: float) -> tuple[float, float]:
+        x, y, w, h = box
+        c = (x + w / 2) * dx + (y + h / 2) * dy
+        r = (w * abs(dx) + h * abs(dy)) / 2
+        return c - r, c + r
+
+    a0, a1 = span(a.box, ux, uy)
+    b0, b1 = span(b.box, ux, uy)
+    gap = max(a0, b0) - min(a1, b1)
+    if gap > 0.5 * max(a1 - a0, b1 - b0):
+        return False
+    p0, p1 = span(a.box, -uy, ux)
+    q0, q1 = span(b.box, -uy, ux)
+    across = min(p1, q1) - max(p0, q0)
+    return across >= 0.5 * min(p1 - p0, q1 - q0)
 
 
 def _with_velocity(o: MovingObject, vx: float, vy: float) -> MovingObject:
