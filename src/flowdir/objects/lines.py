@@ -14,8 +14,8 @@ way the track travels over its life (its displacement since it was first seen an
 the mean of its flow velocities both point across the line that way): a limb that
 swings back, or a centroid that jumps back when a box grows, counts nothing.
 Tracks merged as fragments of one body (:meth:`LineCounter.alias`) count once.
-:meth:`CountingLine.flux` measures, with no objects at all, the moving area that crosses each way per second (px²/s): for
-crowds too dense to split.
+:meth:`CountingLine.flux` measures, with no objects at all, the moving area that
+crosses each way per second (px²/s): for crowds too dense to split.
 """
 
 from __future__ import annotations
