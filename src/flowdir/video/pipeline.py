@@ -222,6 +222,11 @@ def replay(
     return out, [e.to_dict() for e in temporal.events()]
 
 
+
+def _camera_moves(cam: CameraMotion | None) -> bool:
+    """Whether the pair's camera reading says the camera itself moved."""
+    return cam is not None and cam.kind != "still"
+
 def track(
     source: str | int | Path | _Source,
     options: AnalysisOptions | None = None,
@@ -337,8 +342,13 @@ def track(
     def analyse(
         flow: FlowField, evidence: Any, cam: CameraMotion | None
     ) -> tuple[FlowStats, dict[str, FlowStats]]:
-        """Statistics of the pixels the frames confirm move (relative to the camera)."""
-        mov = dict(moving=evidence.mask, moving_step=evidence.step, sample=stats_step)
+        """What moves on screen: with a still camera, the pixels the frames confirm move
+        (against its sway); with a moving one, every pixel above the flow's noise floor,
+        the camera's motion and the objects' motion relative to it apart (``.camera``,
+        ``.objects``): a pan is motion on screen, not a still scene."""
+        mov: dict[str, Any] = dict(sample=stats_step)
+        if not _camera_moves(cam):
+            mov.update(moving=evidence.mask, moving_step=evidence.step)
         stats = flow.statistics(reference=reference, noise_floor=nf, camera=cam, **mov)
         per_region = {
             n: _stats_to_source(
@@ -399,7 +409,9 @@ def track(
         moving = gate_at(index, evidence)
         if nxt is not None:
             moving = gate_at(nxt[0], choose(nxt[0], nxt[3].result())[1]) or moving
-        still = not moving
+        # a moving camera moves the whole picture: the pair is not still, even when
+        # nothing moves against the background (objects and the gate see that part)
+        still = not (moving or _camera_moves(choose(index, fut.result())[4]))
         dt = cur.t - prev.t
         if still:
             stats = stats.still()
