@@ -3,41 +3,19 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from fractions import Fraction
 from pathlib import Path
 
-import av
 import numpy as np
 
 from flowdir.evaluate import Texture
+from flowdir.objects import synthetic
 
 
 def write_clip(
-    path: Path,
-    frames: Sequence[np.ndarray],
-    times: Sequence[float],
-    *,
-    codec: str = "libx264",
-    crf: int = 12,
+    path: Path, frames: Sequence[np.ndarray], times: Sequence[float], *, crf: int = 12
 ) -> Path:
-    """Encode gray float frames at the given presentation times (s)."""
-    h, w = frames[0].shape
-    with av.open(str(path), "w") as c:
-        s = c.add_stream(codec, rate=30)
-        s.width, s.height, s.pix_fmt = w, h, "yuv420p"
-        tb = Fraction(1, 1000)  # the muxer may change s.time_base; frames keep this one
-        s.codec_context.time_base = s.time_base = tb
-        if codec == "libx264":
-            s.options = {"crf": str(crf), "preset": "veryfast"}
-        for img, t in zip(frames, times, strict=True):
-            g = np.clip(np.round(img), 0, 255).astype(np.uint8)
-            f = av.VideoFrame.from_ndarray(np.dstack([g, g, g]), format="rgb24")
-            f.pts, f.time_base = int(round(t * 1000)), tb
-            for p in s.encode(f):
-                c.mux(p)
-        for p in s.encode():
-            c.mux(p)
-    return path
+    """Encode gray float frames at the given presentation times (s): libx264 at ``crf``."""
+    return synthetic.write_clip(path, frames, times, crf=crf)
 
 
 def moving_texture(shape, positions, seed=0):
