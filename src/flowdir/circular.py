@@ -163,6 +163,20 @@ def from_sums(
     return _summary(sx, sy, total, count, reference, y_axis, units)
 
 
+def _angles_weights(
+    angles: ArrayLike, weights: ArrayLike | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Angles and weights as flat float arrays (no weights: all 1), and which to keep:
+    a finite angle with a finite, positive weight."""
+    a = np.asarray(angles, dtype=np.float64).ravel()
+    w = (
+        np.ones_like(a)
+        if weights is None
+        else np.broadcast_to(np.asarray(weights, float).ravel(), a.shape)
+    )
+    return a, w, np.isfinite(a) & np.isfinite(w) & (w > 0)
+
+
 def _summary(
     sx: float, sy: float, total: float, count: int, reference: str, y_axis: str, units: str
 ) -> CircularMean:
@@ -194,13 +208,7 @@ def mean_angle(
     >>> round(mean_angle([170, -170, 180]).direction, 6)
     180.0
     """
-    a = np.asarray(angles, dtype=np.float64).ravel()
-    w = (
-        np.ones_like(a)
-        if weights is None
-        else np.broadcast_to(np.asarray(weights, float).ravel(), a.shape)
-    )
-    keep = np.isfinite(a) & np.isfinite(w) & (w > 0)
+    a, w, keep = _angles_weights(angles, weights)
     ux, uy = motion.unit_vector(a[keep], reference=reference, units=units)
     wk = w[keep]
     sx, sy = float(np.sum(wk * ux)), float(np.sum(wk * uy))
@@ -355,13 +363,7 @@ def modes(
     >>> len(modes([80, 85, 90, 95, 100, 110]))
     1
     """
-    a = np.asarray(angles, dtype=np.float64).ravel()
-    w = (
-        np.ones_like(a)
-        if weights is None
-        else np.broadcast_to(np.asarray(weights, float).ravel(), a.shape)
-    )
-    keep = np.isfinite(a) & np.isfinite(w) & (w > 0)
+    a, w, keep = _angles_weights(angles, weights)
     if not keep.any():
         return []
     ux, uy = motion.unit_vector(a[keep], reference=reference, units=units)
