@@ -217,6 +217,31 @@ def _check_step(step: int) -> int:
     return step
 
 
+def _check_window(window: int) -> None:
+    if window < 1 or window % 2 == 0:
+        raise FlowdirError(f"window must be an odd number of cells ≥ 1; got {window}")
+
+
+def _on_grid(
+    frame0: Any, frame1: Any, flow: FlowField | NDArray, step: int, down: Any
+) -> tuple[
+    tuple[int, int],
+    NDArray[np.float32],
+    NDArray[np.float32],
+    NDArray[np.float32],
+    NDArray[np.float32],
+    NDArray[np.bool_] | None,
+]:
+    """The frames in gray (same size required) brought ``down`` to the evidence grid of
+    ``step``, and the flow on that grid: (full-size shape, f0, f1, fx, fy, valid)."""
+    g0, g1 = _gray("frame0", frame0), _gray("frame1", frame1)
+    if g0.shape != g1.shape:
+        raise FlowdirError(f"frames differ in size: {g0.shape} vs {g1.shape}")
+    f0, f1 = down(g0, step), down(g1, step)
+    fx, fy, valid = _flow_grid(flow, f0.shape, step)
+    return g0.shape, f0, f1, fx, fy, valid
+
+
 def _flow_grid(
     flow: FlowField | NDArray, shape: tuple[int, int], step: int
 ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.bool_] | None]:
@@ -331,14 +356,8 @@ def motion_mask(
     True
     """
     step = _check_step(step)
-    if window < 1 or window % 2 == 0:
-        raise FlowdirError(f"window must be an odd number of cells ≥ 1; got {window}")
-    g0, g1 = _gray("frame0", frame0), _gray("frame1", frame1)
-    if g0.shape != g1.shape:
-        raise FlowdirError(f"frames differ in size: {g0.shape} vs {g1.shape}")
-    f0, f1 = _down(g0, step), _down(g1, step)
-    h, w = f0.shape
-    fx, fy, valid = _flow_grid(flow, (h, w), step)
+    _check_window(window)
+    _, f0, f1, fx, fy, valid = _on_grid(frame0, frame1, flow, step, _down)
 
     return _evidence(
         f0,
@@ -657,12 +676,7 @@ def scene_motion(
     step = _check_step(step)
     if camera is not None:
         camera = _motion._choice("camera", camera, ("affine", "homography"))
-    g0, g1 = _gray("frame0", frame0), _gray("frame1", frame1)
-    if g0.shape != g1.shape:
-        raise FlowdirError(f"frames differ in size: {g0.shape} vs {g1.shape}")
-    f0, f1 = _down_cached(g0, step), _down_cached(g1, step)
-    h, w = f0.shape
-    fx, fy, valid = _flow_grid(flow, (h, w), step)
+    full, f0, f1, fx, fy, valid = _on_grid(frame0, frame1, flow, step, _down_cached)
     dt = flow.dt if isinstance(flow, FlowField) else None
 
     cam, null, share = _decide(
@@ -673,7 +687,7 @@ def scene_motion(
         valid,
         camera,
         step,
-        g0.shape,
+        full,
         dt,
         still_flow=still_flow,
         still_band=still_band,
@@ -685,7 +699,6 @@ def scene_motion(
     if unknown:
         raise FlowdirError(f"scene_motion: unknown option(s) {', '.join(sorted(unknown))}")
     opts.update(mask_options)
-    if opts["window"] < 1 or opts["window"] % 2 == 0:
-        raise FlowdirError(f"window must be an odd number of cells ≥ 1; got {opts['window']}")
+    _check_window(opts["window"])
     ev = _evidence(f0, f1, fx, fy, valid, null, step=step, noise=noise, **opts)
     return SceneMotion(evidence=ev, camera=cam if camera is not None else None, still_share=share)
