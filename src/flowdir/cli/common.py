@@ -127,11 +127,20 @@ def _analysis_options(f: Any) -> Any:
     return f
 
 
-def _object_options(f: Any) -> Any:
-    """The objects, counting-line and still-gate options of ``video`` and ``batch``."""
+def _object_options(f: Any = None, *, outputs: tuple[Any, ...] = ()) -> Any:
+    """The objects, counting-line and still-gate options of ``video`` and ``batch``.
+
+    ``outputs``: more option decorators (``video``'s object and counts files), listed
+    after ``--no-objects`` and before ``--count-bin``. Without them it is a plain
+    decorator, ``@_object_options``; with them, ``@_object_options(outputs=(...))``.
+    """
+    if f is None:
+        return lambda g: _object_options(g, outputs=outputs)
     f = click.option(
         "--count-bin", type=float, default=60.0, show_default=True, help="Seconds per counts bin."
     )(f)
+    for option in reversed(outputs):
+        f = option(f)
     f = click.option(
         "--no-objects", is_flag=True, help="No objects or tracks (lines then measure flux only)."
     )(f)

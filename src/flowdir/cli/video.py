@@ -9,7 +9,14 @@ from typing import Any
 import click
 
 from ..motion import FlowdirError
-from .common import _analysis_options, _flag_message, _fmt, _video_options, cli
+from .common import (
+    _analysis_options,
+    _flag_message,
+    _fmt,
+    _object_options,
+    _video_options,
+    cli,
+)
 
 
 @cli.command()
@@ -26,49 +33,21 @@ from .common import _analysis_options, _flag_message, _fmt, _video_options, cli
 @click.option("--events", type=click.Path(dir_okay=False), help="Alerts: .csv/.jsonl/.parquet.")
 @click.option("--annotate", type=click.Path(dir_okay=False), help="Annotated video (.mp4).")
 @click.option("--plot", type=click.Path(dir_okay=False), help="Timeline picture (.png).")
-@click.option(
-    "--noise-floor",
-    type=float,
-    help="Still below this displacement, px per pair (source pixels); default from the flow.",
-)
-@click.option(
-    "--min-area",
-    type=float,
-    default=100.0,
-    show_default=True,
-    help="Least moving area, px² of the source: for a pair to move (else still) and an object.",
-)
-@click.option(
-    "--min-speed",
-    type=float,
-    default=0.0,
-    show_default=True,
-    help="Objects slower than this (px/s of the source) are dropped.",
-)
-@click.option(
-    "--line",
-    "lines",
-    multiple=True,
-    metavar="NAME=x1,y1,x2,y2",
-    help="A counting line (source pixels, y down): tracks crossing it each way; repeatable.",
-)
-@click.option(
-    "--no-objects", is_flag=True, help="No objects or tracks (lines then measure flux only)."
-)
-@click.option(
-    "--objects",
-    "objects_out",
-    type=click.Path(dir_okay=False),
-    help="Object rows (per track, per pair; source pixels, px/s): .csv/.jsonl/.parquet.",
-)
-@click.option(
-    "--counts",
-    "counts_out",
-    type=click.Path(dir_okay=False),
-    help="Line counts and flux per --count-bin seconds: .csv/.jsonl/.parquet.",
-)
-@click.option(
-    "--count-bin", type=float, default=60.0, show_default=True, help="Seconds per counts bin."
+@_object_options(
+    outputs=(
+        click.option(
+            "--objects",
+            "objects_out",
+            type=click.Path(dir_okay=False),
+            help="Object rows (per track, per pair; source pixels, px/s): .csv/.jsonl/.parquet.",
+        ),
+        click.option(
+            "--counts",
+            "counts_out",
+            type=click.Path(dir_okay=False),
+            help="Line counts and flux per --count-bin seconds: .csv/.jsonl/.parquet.",
+        ),
+    )
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
