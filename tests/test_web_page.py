@@ -10,16 +10,12 @@ from __future__ import annotations
 
 import os
 import re
-import select
-import subprocess
-import sys
 import time
 
+import _browser
 import pytest
+from _browser import CHROMIUM
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run"]  # fmt: skip
 PHONE = {"width": 390, "height": 844}
 DESKTOP = {"width": 1280, "height": 1000}
 
@@ -33,36 +29,12 @@ expect = sync_api.expect
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     """`flowdir serve` on a free loopback port (the port is read from its log)."""
-    data = tmp_path_factory.mktemp("data")
-    cmd = [sys.executable, "-m", "flowdir", "serve", "--port", "0", "--data-dir", str(data),
-           "--no-access-log", "--log-level", "info"]  # fmt: skip
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
-    url, log, deadline = None, [], time.monotonic() + 180
-    while url is None and time.monotonic() < deadline:
-        if select.select([proc.stderr], [], [], 0.5)[0]:
-            line = proc.stderr.readline()
-            if not line and proc.poll() is not None:
-                break
-            log.append(line)
-            m = re.search(r"running on (http://127\.0\.0\.1:\d+)", line)
-            url = m.group(1) if m else None
-    if url is None:
-        proc.kill()
-        pytest.fail("flowdir serve did not start:\n" + "".join(log))
-    yield url
-    proc.terminate()
-    try:
-        proc.wait(10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+    yield from _browser.serve(tmp_path_factory, start_s=180)
 
 
 @pytest.fixture(scope="module")
 def browser():
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        yield b
-        b.close()
+    yield from _browser.launch()
 
 
 def open_page(browser, server, path, viewport):
