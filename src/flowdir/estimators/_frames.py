@@ -8,6 +8,9 @@ affine map to 0..255, so a pixel that keeps its value in the input keeps it here
 from __future__ import annotations
 
 import os
+import threading
+import weakref
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +25,39 @@ from ..motion import FlowdirError
 MIN_SIDE = 16
 
 _DTYPES = "uint8, uint16 or float (float16/32/64)"
+
+#: Read-only frames whose :func:`pyr_down` is kept (a video frame is the second frame
+#: of one pair and the first of the next, solved in two worker threads).
+PYR_CACHE = 6
+_pyr_lock = threading.Lock()
+_pyr: OrderedDict[int, tuple[weakref.ref, NDArray[np.uint8]]] = OrderedDict()
+
+
+def pyr_down(img: NDArray) -> NDArray:
+    """``cv2.pyrDown(img)``, computed once per read-only frame.
+
+    The video sources hand on their frames read-only (``flags.writeable`` False):
+    the half-resolution copy of such a frame is kept (the last :data:`PYR_CACHE`, held
+    by a weak reference to the frame, so an id reused by a new array never matches)
+    and given again, read-only, to the pair that shares the frame. A writeable
+    array may change between calls, so it is always reduced afresh.
+    """
+    if img.flags.writeable:
+        return cv2.pyrDown(img)
+    key = id(img)
+    with _pyr_lock:
+        hit = _pyr.get(key)
+        if hit is not None and hit[0]() is img:
+            _pyr.move_to_end(key)
+            return hit[1]
+    small = cv2.pyrDown(img)
+    small.flags.writeable = False
+    with _pyr_lock:
+        _pyr[key] = (weakref.ref(img), small)
+        _pyr.move_to_end(key)
+        while len(_pyr) > PYR_CACHE:
+            _pyr.popitem(last=False)
+    return small
 
 
 def read_frame(name: str, frame: Any) -> NDArray:

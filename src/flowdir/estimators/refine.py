@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..motion import FlowdirError
+from ._frames import pyr_down
 from .opencv import Flow, cached, call_opencv
 
 __all__ = ["halved", "residual", "upsampled", "variational_refinement", "weighted_median"]
@@ -60,10 +61,16 @@ def halved(solver: Solver, frame0: NDArray, frame1: NDArray) -> Flow:
     the full frames.
     """
     h, w = frame0.shape[:2]
-    small = solver(cv2.pyrDown(frame0), cv2.pyrDown(frame1))
+    # a read-only video frame's copy is made once for the two pairs it belongs to
+    small = solver(pyr_down(frame0), pyr_down(frame1))
+    sx, sy = w / small.shape[1], h / small.shape[0]
+    if sx == sy == 2.0:
+        # ×2 is exact and bilinear weights are linear: scaling the half-size flow
+        # first gives the same bits for a quarter of the work
+        return cv2.resize(small * np.float32(2), (w, h), interpolation=cv2.INTER_LINEAR)
     flow = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
-    flow[..., 0] *= w / small.shape[1]
-    flow[..., 1] *= h / small.shape[0]
+    flow[..., 0] *= sx
+    flow[..., 1] *= sy
     return flow
 
 

@@ -155,7 +155,11 @@ class _Source:
             seen += 1
             if not aligned:
                 continue
-            yield Frame(index, t, *self._convert(raw))
+            gray, color = self._convert(raw)
+            # read-only: a frame is shared by two pairs, and what is derived from it
+            # once (its half-resolution copy, estimators._frames.pyr_down) is kept
+            gray.flags.writeable = False
+            yield Frame(index, t, gray, color)
             kept += 1
             if o.end is not None and t >= o.end - 1e-9:
                 return  # this frame closed the last pair that starts before `end`
