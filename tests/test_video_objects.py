@@ -133,7 +133,7 @@ def test_objects_rows_directions_speeds_counts(tmp_path, clips, crf):
     args = [str(clips[crf]), "--objects", str(o), "--counts", str(c), "--count-bin", "1"]
     res = _video([*args, "--line", LINES[0], "--line", LINES[1], "--json"])
     assert res.exit_code == 0, res.output
-    s = json.loads(res.output)
+    s = json.loads(res.stdout)
     rows = _read_csv(o)
     assert rows and REQUIRED <= set(rows[0]) and list(rows[0]) == list(OBJECT_COLUMNS)
     assert {r["speed_unit"] for r in rows} == {"px/s"}
@@ -186,7 +186,7 @@ def test_scale_keeps_source_pixels(tmp_path, clips):
         assert spd[i] <= 0.10, f"object {i}: speed {spd[i]:.1%} off (source px/s expected)"
     boxes = [float(r["w"]) for r in rows]
     assert max(boxes) > 30  # source-pixel widths (40–50 px objects), not halved
-    s = json.loads(res.output)
+    s = json.loads(res.stdout)
     assert [c["count"] for c in s["lines"][0]["crossings"]] == [1, 1]
 
 
@@ -197,7 +197,7 @@ def test_frozen_clip_is_still(tmp_path):
     res = _video([str(path), "--objects", str(o), "--events", str(e), "--expect", "0±30",
                   "--line", LINES[0], "--json"])  # fmt: skip
     assert res.exit_code == 0, res.output
-    s = json.loads(res.output)
+    s = json.loads(res.stdout)
     assert s["dominant_direction_deg"] is None
     assert s["alerts"] == 0 and s["tracks"] == []
     assert s["still_s"] == pytest.approx(s["duration_s"], abs=1e-6)
@@ -216,7 +216,7 @@ def test_track_against_expectation_raises_a_per_object_alert(tmp_path, clips):
     per_object = [r for r in evs if r["track_id"]]
     assert per_object, evs
     ids = {int(r["track_id"]) for r in per_object}
-    tracks = {t["id"]: t for t in json.loads(res.output)["tracks"]}
+    tracks = {t["id"]: t for t in json.loads(res.stdout)["tracks"]}
     for i in ids:
         assert abs(float(angle_difference(tracks[i]["direction_deg"], 0.0))) > 45
     assert any(

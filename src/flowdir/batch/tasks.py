@@ -4,7 +4,6 @@ video (stitch its chunks, replay, write its tables); each idempotent."""
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import time
@@ -292,26 +291,26 @@ def _objects_summary(metas: list[dict[bytes, bytes]], job: Job) -> dict[str, Any
 
 
 def _summarize(job: Job, rows: list[dict[str, Any]], events: list[dict[str, Any]]) -> dict:
-    from .. import video
-
-    def nan(v: Any) -> float:
-        return math.nan if v is None else float(v)
+    """The video's summary from its stitched rows: the same
+    :func:`~flowdir.video.results.summarize_rows` as one :func:`~flowdir.video.analyze_video`
+    pass, flat for the summary table (sectors as ``sector_*`` columns; modes, camera and
+    warnings as JSON text)."""
+    from ..video.results import summarize_rows
 
     o = job.options
     frame = [r for r in rows if r["scope"] == "frame"]
-    s = video.summarize(
-        [r["t"] for r in frame],
-        [r["dt"] for r in frame],
-        [nan(r["direction_deg"]) for r in frame],
-        [r["speed"] for r in frame],
+    s = summarize_rows(
+        frame,
         reference=o.get("reference", "right-ccw"),
         speed_unit=frame[0]["speed_unit"] if frame else "px/s",
-        events=[e for e in events if e["scope"] == "frame"],  # type: ignore[misc]
+        events=[e for e in events if e["scope"] == "frame"],
     )
     s["alerts"] = len(events)
     m = o.get("m_per_px")
     sectors = s.pop("sectors")
     s.update({f"sector_{k}": v for k, v in sectors.items()})
+    for key in ("modes", "camera", "warnings"):  # nested: JSON text, as the lines are
+        s[key] = json.dumps(s[key])
     s.update(
         path=job.path,
         method=str(o.get("method", "fast")),
@@ -319,7 +318,7 @@ def _summarize(job: Job, rows: list[dict[str, Any]], events: list[dict[str, Any]
         speed_km_h=None if m is None else s["speed"] * m * 3.6,
         fingerprint=job.fingerprint,
     )
-    s.update(still_s=None, tracks=None, crossings=None, lines=None)  # from the chunks
+    s.update(tracks=None, crossings=None, lines=None)  # from the chunks
     if not frame:  # nothing analysed: no statistics (null, not 0, so averages stay right)
         s.update({k: None for k in _NO_STATS})
     return s

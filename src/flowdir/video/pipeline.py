@@ -53,7 +53,7 @@ from .results import (
     VideoResult,
     _num,
     _series_rows,
-    summarize,
+    summarize_rows,
 )
 from .sources import Frame, StreamProblem, _Prefetch, _Source, open_source
 from .temporal import AlertTracker, Expectation, Temporal, _expectations
@@ -77,14 +77,17 @@ STATS_SAMPLES = 25_000
 ProgressFn = Callable[[int, int | None], None]
 
 
-def _scope_values(s: FlowStats) -> tuple[float, float, float, float | None, float | None]:
+def _scope_values(s: FlowStats) -> tuple[Any, ...]:
+    """A scope's :meth:`Temporal.update` values, as its row holds them (source px)."""
     o = s.objects
+    area = getattr(s, "moving_area", None)
     return (
         s.dominant_direction,
         s.speed_median,
         s.moving_fraction,
         None if o is None else o.dominant_direction,
         None if o is None else o.speed_median,
+        None if area is None else float(area),
     )
 
 
@@ -179,17 +182,26 @@ def replay(
     smooth: int = 5,
     reference: str = "right-ccw",
     compensate: bool = False,
+    min_area: float | None = None,
+    min_speed: float | None = None,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Recompute ``direction_smoothed_deg``, ``alert`` and the events from stored rows.
 
     ``rows`` are one video's rows in time order (as :meth:`PairResult.rows` gives
     them); the result is new rows and the events, as one :func:`analyze_video`
-    pass would have given them.
+    pass would have given them with the same ``min_area`` (px²) and ``min_speed``
+    (px/s) (None: the options' defaults): a scope deviates only where its row's
+    ``moving_area`` and ``speed`` reach them.
     """
     out = [dict(r) for r in rows]
     scopes = list(dict.fromkeys(r["scope"] for r in out))
     temporal = Temporal(
-        _expectations(expect, scopes), smooth=smooth, reference=reference, compensate=compensate
+        _expectations(expect, scopes),
+        smooth=smooth,
+        reference=reference,
+        compensate=compensate,
+        min_area=AnalysisOptions.min_area if min_area is None else min_area,
+        min_speed=AnalysisOptions.min_speed if min_speed is None else min_speed,
     )
 
     def nan(v: Any) -> float:
@@ -210,6 +222,7 @@ def replay(
                 if r.get("object_direction_deg") is None and r.get("object_speed") is None
                 else nan(r["object_direction_deg"]),
                 None if r.get("object_speed") is None else float(r["object_speed"]),
+                None if r.get("moving_area") is None else float(r["moving_area"]),
             )
             for r in group
         }
@@ -222,10 +235,10 @@ def replay(
     return out, [e.to_dict() for e in temporal.events()]
 
 
-
 def _camera_moves(cam: CameraMotion | None) -> bool:
     """Whether the pair's camera reading says the camera itself moved."""
     return cam is not None and cam.kind != "still"
+
 
 def track(
     source: str | int | Path | _Source,
@@ -335,6 +348,8 @@ def track(
         smooth=smooth,
         reference=reference,
         compensate=compensate,
+        min_area=o.min_area,
+        min_speed=o.min_speed,
     )
     if alert_trackers is not None:
         alert_trackers.update(temporal.trackers)
@@ -531,6 +546,25 @@ def track(
         cv2.setNumThreads(cv_threads)
 
 
+#: The frame row's columns :func:`~flowdir.video.results.summarize_rows` reads.
+_SUMMARY_KEYS = (
+    "t",
+    "dt",
+    "scope",
+    "direction_deg",
+    "speed",
+    "speed_unit",
+    "coherence",
+    "moving_area",
+    "direction_share",
+    "direction2_deg",
+    "direction2_share",
+    "still",
+    "camera_kind",
+    "camera_ambiguous",
+)
+
+
 def _expected_pairs(src: _Source) -> int | None:
     """The pairs a source will give with its start, end, step and max_frames (None: unknown)."""
     info, o = src.info, src.opts
@@ -664,8 +698,9 @@ def analyze_video(
     obj_writer = RowWriter(objects_out, OBJECT_COLUMNS, metadata=meta) if objects_out else None
     stage = ObjectStage(o.lines, reference=reference, count_bin=o.count_bin, tracking=o.objects)
     object_alerts: dict[int, AlertTracker] = {}
-    still_s = moving_s = 0.0
     annot = None
+    frame_rows: list[dict[str, Any]] = []  # what the summary reads of each frame row
+    object_speeds: list[dict[str, Any]] = []
     rows: list[dict[str, Any]] = []
     series: dict[str, list[float]] = {"t": [], "dt": [], "d": [], "s": [], "sm": []}
     problems: list[StreamProblem] = []
@@ -688,10 +723,12 @@ def analyze_video(
                 writer.write(prow)
             if obj_writer is not None and p.objects:  # type: ignore[attr-defined]
                 obj_writer.write(p.objects)  # type: ignore[attr-defined]
-            if p.still:  # type: ignore[attr-defined]
-                still_s += p.dt
-            else:
-                moving_s += p.dt
+            frame_rows.append({k: prow[0].get(k) for k in _SUMMARY_KEYS})
+            object_speeds.extend(
+                {"speed": r["speed"]}
+                for r in p.objects  # type: ignore[attr-defined]
+                if r.get("speed") is not None
+            )
             if keep_rows:
                 rows.extend(prow)
             series["t"].append(p.t)
@@ -739,19 +776,15 @@ def analyze_video(
         write_rows(events, [{**e.to_dict(), "track_id": tid} for e, tid in tagged], columns=cols)
     if counts_out is not None:
         write_rows(counts_out, stage.count_rows(), columns=COUNT_COLUMNS)
-    summary = summarize(
-        series["t"],
-        series["dt"],
-        series["d"],
-        series["s"],
+    summary = summarize_rows(
+        frame_rows,
         reference=reference,
         speed_unit=unit,
         events=[e for e in evs if e.scope == "frame"],
+        objects=object_speeds if o.objects else None,
     )
     summary["alerts"] = len(evs)
     summary["object_alerts"] = len(tagged) - len(evs)
-    summary.setdefault("still_s", still_s)
-    summary.setdefault("moving_s", moving_s)
     summary.update(
         {
             "lines": stage.lines_summary(),
@@ -770,7 +803,7 @@ def analyze_video(
             "problem": str(problems[0]) if problems else None,
             "frames_skipped": dict(src.skipped),
             "frames_retimed": src.retimed,
-            "warnings": _warnings(src, o),
+            "warnings": _warnings(src, o) + summary["warnings"],
         }
     )
     if m_per_px is not None:
