@@ -222,21 +222,30 @@ def main() -> None:
 
     clip = str(clips["texture"])
 
-    def ours_cmd(method: str) -> list[str]:
+    def ours_cmd(method: str, *extra: str) -> list[str]:
         out = str(work / "rows.csv")
         return [sys.executable, "-m", "flowdir", "video", clip, "--method", method,
-                "--out", out, "--quiet"]  # fmt: skip
+                "--out", out, "--quiet", *extra]  # fmt: skip
 
     # The same estimator as the bare loop, to show what the pipeline adds or costs apart
-    # from the preset's own price (the fast preset's DIS costs about 3× ultrafast's).
-    annotated = f"flowdir video --method {args.method} --out rows.csv --annotate out.mp4"
+    # from the preset's own price (the fast preset's DIS costs about 3× ultrafast's);
+    # each with objects (the default: evidence, segmentation, tracks) and without.
+    m = args.method
+    own = f"flowdir video --method {m} --out rows.csv"
+    annotated = f"{own} --annotate out.mp4"
+    bare = "bare loop (PyAV + gray + DIS ultrafast)"
+    ultra = "flowdir video --method dis-ultrafast --out rows.csv"
     cmds = {
-        "bare loop (PyAV + gray + DIS ultrafast)": [sys.executable, "-c", BARE, clip],
-        f"flowdir video --method {args.method} --out rows.csv": ours_cmd(args.method),
-        "flowdir video --method dis-ultrafast --out rows.csv": ours_cmd("dis-ultrafast"),
+        bare: [sys.executable, "-c", BARE, clip],
+        own: ours_cmd(m),
+        f"{own} --no-objects": ours_cmd(m, "--no-objects"),
+        ultra: ours_cmd("dis-ultrafast"),
+        f"{ultra} --no-objects": ours_cmd("dis-ultrafast", "--no-objects"),
         # the annotated video: colour decoding, drawing and x264 on top of the same run
-        annotated: [*ours_cmd(args.method), "--annotate", str(work / "annotated.mp4")],
+        annotated: ours_cmd(m, "--annotate", str(work / "annotated.mp4")),
     }
+    targets = {own: "≥ 0.6", f"{own} --no-objects": "≥ 0.6", ultra: "≥ 1.0",
+               f"{ultra} --no-objects": "≥ 1.0"}  # fmt: skip
     times: dict[str, list[float]] = {k: [] for k in cmds}
     for cmd in cmds.values():
         timed(cmd)  # warm the page cache and imports
@@ -244,13 +253,13 @@ def main() -> None:
         for k, cmd in cmds.items():
             times[k].append(timed(cmd))
     med = {k: statistics.median(v) for k, v in times.items()}
-    mb = next(iter(med.values()))
-    mo = med[f"flowdir video --method {args.method} --out rows.csv"]
+    mb = med[bare]
+    mo = med[own]
     print(f"\n## throughput, whole processes, median of {args.repeats} interleaved runs\n")
-    print("| command | s | pairs/s | ratio to bare loop |")
-    print("|---|---|---|---|")
+    print("| command | s | pairs/s | ratio to bare loop | target |")
+    print("|---|---|---|---|---|")
     for k, t in med.items():
-        print(f"| {k} | {t:.2f} | {pairs / t:.1f} | {mb / t:.2f} |")
+        print(f"| {k} | {t:.2f} | {pairs / t:.1f} | {mb / t:.2f} | {targets.get(k, '')} |")
     ratio = mo / med[annotated]
     print(f"\nannotated / {args.method} alone, throughput: {ratio:.2f}× (target ≥ 0.75×)")
 
