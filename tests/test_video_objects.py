@@ -249,3 +249,60 @@ def test_big_low_texture_cars_one_track_each_counts_exact(tmp_path, crf):
     want = {h: sum(1 for c in truth if c["heading_deg"] == h) for h in got}
     assert got == want
     assert len(s["tracks"]) == len(scene.objects), s["tracks"]
+
+
+def test_annotated_video_draws_the_tracks(tmp_path, clips):
+    import av
+
+    from flowdir import viz
+
+    a, o = tmp_path / "a.mp4", tmp_path / "o.csv"
+    analyze_video(clips[18], annotate=a, objects_out=o, lines=(CountingLine.parse(LINES[0]),))
+    rows = _read_csv(o)
+    assert rows
+
+    def frames(path):
+        with av.open(str(path)) as c:
+            return [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
+
+    drawn, plain = frames(a), frames(clips[18])
+
+    def hits(imgs):
+        """Object rows whose box's bottom edge (±4 px) has the track's colour (H.264: ±40)."""
+        n = 0
+        for r in rows:
+            x, y, w, h = (float(r[k]) for k in "xywh")
+            band = imgs[int(r["pair"])][
+                max(0, int(y + h) - 4) : int(y + h) + 5, int(x + w / 4) : int(x + 3 * w / 4)
+            ].astype(float)
+            col = np.array(viz.track_color(int(r["id"])), float)
+            n += band.size > 0 and np.abs(band - col).max(axis=2).min() < 40
+        return n / len(rows)
+
+    assert hits(drawn) >= 0.8 and hits(plain) < 0.2
+
+
+def test_per_object_alert_ends_with_its_track(tmp_path):
+    from flowdir.objects.synthetic import SceneObject
+
+    # object A goes left (against 0±45) and leaves the frame at about 1.3 s; B goes
+    # right until the clip's end
+    objs = (
+        SceneObject(1, "rect", 40, 24, 200, 70, -6.0, 0.0, 3),
+        SceneObject(2, "rect", 40, 24, 40, 170, 3.0, 0.0, 5),
+    )
+    clip = ObjectScene((240, 320), 60, 25.0, objs).write(tmp_path / "s.mp4", crf=18)
+    e = tmp_path / "e.csv"
+    r = analyze_video(clip, events=e, expect="0±45", alert_after=0.3)
+    tracks = {t["id"]: t for t in r.summary["tracks"]}
+    evs = [x for x in _read_csv(e) if x["track_id"]]
+    assert evs
+    end = r.summary["duration_s"]
+    for x in evs:
+        tr = tracks[int(x["track_id"])]
+        if x["end"] == "":  # open only when its track is alive at the clip's end
+            assert tr["t_end"] >= end - 0.1, (x, tr)
+        else:
+            assert float(x["end"]) == pytest.approx(tr["t_end"])
+    closed = [x for x in evs if x["end"] != ""]
+    assert closed and float(closed[0]["end"]) < end - 0.5  # the left-goer's, mid-clip

@@ -388,6 +388,19 @@ def track(
         else:
             r = tr.history[-1]
             alert.update(r["t"], r["direction"], r["speed"])
+        last_seen[tr.id] = tr.last_t
+
+    last_seen: dict[int, float] = {}  # confirmed track id → its last matched time
+    ended: set[int] = set()  # tracks whose alert machine was closed
+
+    def close_ended() -> None:
+        """A track that ended (finished, or merged into an older one) closes its open
+        alert at its last time: only a track alive at the clip's end leaves one open."""
+        alive = {tr.id for tr in stage.tracker.live}
+        for tid, alert in per_track.items():
+            if tid not in ended and tid not in alive:
+                alert.close(last_seen[tid])
+                ended.add(tid)
 
     moving_at: dict[int, bool] = {}  # the gate's verdict per pair index
     chosen: dict[int, tuple[Any, ...]] = {}  # the reading kept per pair index
@@ -435,6 +448,7 @@ def track(
         live, crossings = stage.update(objs, t=prev.t, dt=dt, flux=flux)
         for tr in live:
             judge(tr, prev.t)
+        close_ended()
         values = {"frame": _scope_values(stats)}
         values.update((n, _scope_values(st)) for n, st in per_region.items())
         smoothed, alerts = temporal.update(prev.t, values)
@@ -745,7 +759,16 @@ def analyze_video(
                 from .. import viz
 
                 img = viz.annotate_frame(
-                    p.frames[0].color, p.flow, p.stats, t=p.t, alert=p.alerts.get("frame", False)
+                    p.frames[0].color,
+                    p.flow,
+                    p.stats,
+                    t=p.t,
+                    alert=p.alerts.get("frame", False),
+                    tracks=p.tracks,  # type: ignore[attr-defined]
+                    lines=stage.counter.lines,
+                    line_counts=stage.counter,
+                    still=p.still,  # type: ignore[attr-defined]
+                    coords_scale=1.0 if o.scale is None else float(o.scale),
                 )
                 annot.write(img, p.t)
             if progress is not None:

@@ -156,8 +156,18 @@ class AlertTracker:
                 self._since = None
         return self.active
 
-    def _close(self, end: float | None) -> None:
-        inside = [s for s in self._samples if end is None or s[0] < end]
+    def close(self, end: float) -> None:
+        """The series ended at ``end`` (s; a track's last time): an alert on is closed
+        there, with every sample up to and including ``end``; a candidate is dropped."""
+        if self.active:
+            self._close(end, inclusive=True)
+        self._since = None
+        self._samples.clear()
+
+    def _close(self, end: float | None, inclusive: bool = False) -> None:
+        inside = [
+            s for s in self._samples if end is None or s[0] < end or (inclusive and s[0] <= end)
+        ]
         dirs = np.array([s[1] for s in inside])
         speeds = np.array([s[2] for s in inside])
         mean = circular.mean_angle(dirs, reference=self.reference)
