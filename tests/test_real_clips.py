@@ -153,18 +153,19 @@ def _assert_still(r: dict[str, Any]) -> None:
 
 
 _FRAGMENTS = pytest.mark.xfail(
-    reason="issue 12 miss (bench/results/real_bench.md): a car/person splits into several "
-    "tracks (segmentation) and each one counts its crossing",
+    reason="issue 12 miss (bench/results/real_bench.md, 2026-12-15 08:06): one person splits "
+    "into two tracks and each counts its crossing (line A heading +90°: 2 crossings, annotated 1 "
+    "in both spans)",
     strict=False,
 )
 _EARLY = pytest.mark.xfail(
-    reason="issue 12 miss: the still gate calls the 1-2 pairs before a car enters moving, "
-    "with a noise direction, so the frame alert starts inside the still interval",
+    reason="issue 12 miss (measured 2026-12-15): the frame alert and track 1's per-object "
+    "alert start at 14.08 s, inside the annotated still interval before a car enters "
+    "(frame 14.08-17.92 s, track 1 14.08-18.16 s)",
     strict=False,
 )
 
 
-@_FRAGMENTS
 def test_car_park_line_counts(car):
     want = _expected_counts(car, "L1")
     assert want == {-90.0: 1, 90.0: 1}  # cars 2 (down) and 3 (up), from the annotation
