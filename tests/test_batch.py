@@ -693,11 +693,13 @@ def test_manifest_cells_must_be_finite(tmp_path, header, row, words):
 
 
 def objects_clip(path):
-    """A 96×128 clip of 16 frames: one textured rectangle going right at 5 px/frame
-    (125 px/s), crossing x = 64 at about frame 11."""
+    """A 96×128 clip of 16 frames: one textured 40×28 rectangle going right at 5 px/frame
+    (125 px/s), crossing x = 64 at about frame 11. (A 24×16 one is smaller than DIS
+    ultrafast's 32 px patches: its flow is a third of the motion, and the frames do not
+    confirm it as moving.)"""
     from flowdir.objects.synthetic import ObjectScene, SceneObject
 
-    obj = SceneObject(1, "rect", 24, 16, 10, 48, 5.0, 0.0, 11, 80.0)
+    obj = SceneObject(1, "rect", 40, 28, 10, 48, 5.0, 0.0, 11, 80.0)
     return ObjectScene((96, 128), 16, 25.0, (obj,)).write(path)
 
 

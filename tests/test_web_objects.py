@@ -18,7 +18,7 @@ expect = sync_api.expect
 @pytest.fixture(scope="module")
 def objects_clip(tmp_path_factory):
     """96×128, 16 frames: one rectangle going right at 5 px/frame, across x = 64."""
-    obj = SceneObject(1, "rect", 24, 16, 10, 48, 5.0, 0.0, 11, 80.0)
+    obj = SceneObject(1, "rect", 40, 28, 10, 48, 5.0, 0.0, 11, 80.0)
     path = tmp_path_factory.mktemp("objclip") / "objects.mp4"
     return ObjectScene((96, 128), 16, 25.0, (obj,)).write(path)
 

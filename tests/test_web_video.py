@@ -332,7 +332,7 @@ def objects_clip(path):
     """96×128, 16 frames: one rectangle going right at 5 px/frame, across x = 64."""
     from flowdir.objects.synthetic import ObjectScene, SceneObject
 
-    obj = SceneObject(1, "rect", 24, 16, 10, 48, 5.0, 0.0, 11, 80.0)
+    obj = SceneObject(1, "rect", 40, 28, 10, 48, 5.0, 0.0, 11, 80.0)
     return ObjectScene((96, 128), 16, 25.0, (obj,)).write(path)
 
 
