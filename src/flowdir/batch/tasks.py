@@ -214,6 +214,8 @@ def _finish_task(job: Job, workdir: str, out: str, *chunks: dict[str, Any]) -> d
         smooth=o.get("smooth", 5),
         reference=reference,
         compensate=o.get("compensate", False),
+        min_area=o.get("min_area"),
+        min_speed=o.get("min_speed"),
     )
     summary = _summarize(job, rows, events)
     if rows:

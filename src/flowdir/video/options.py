@@ -29,7 +29,7 @@ from .. import motion
 from ..field import Region
 from ..motion import FlowdirError
 from ..objects.lines import CountingLine
-from .temporal import Expectation, parse_expect
+from .temporal import MIN_AREA, MIN_SPEED, Expectation, parse_expect
 
 __all__ = ["AnalysisOptions", "OptionError"]
 
@@ -204,8 +204,8 @@ class AnalysisOptions:
     regions: tuple[Region, ...] = ()
     grid: tuple[int, int] | None = None
     objects: bool = True
-    min_area: float = 100.0
-    min_speed: float = 0.0
+    min_area: float = MIN_AREA
+    min_speed: float = MIN_SPEED
     # what to report
     expect: Expectation | dict[str, Expectation] | None = None
     alert_after: float | None = None

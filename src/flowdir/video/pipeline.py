@@ -31,7 +31,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -51,12 +51,11 @@ from .results import (
     ROW_COLUMNS,
     PairResult,
     VideoResult,
-    _num,
     _series_rows,
     summarize_rows,
 )
 from .sources import Frame, StreamProblem, _Prefetch, _Source, open_source
-from .temporal import AlertTracker, Expectation, Temporal, _expectations
+from .temporal import AlertTracker, Temporal, _expectations, replay
 
 __all__ = [
     "COUNT_COLUMNS",
@@ -173,66 +172,6 @@ def _object_cells(
     big = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) * st > 64
     held |= big | (stats[:, cv2.CC_STAT_AREA] * st * st < min_area)
     return evidence.mask | (wide & ~held[labels])
-
-
-def replay(
-    rows: Sequence[dict[str, Any]],
-    *,
-    expect: Expectation | dict[str, Expectation] | None = None,
-    smooth: int = 5,
-    reference: str = "right-ccw",
-    compensate: bool = False,
-    min_area: float | None = None,
-    min_speed: float | None = None,
-) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """Recompute ``direction_smoothed_deg``, ``alert`` and the events from stored rows.
-
-    ``rows`` are one video's rows in time order (as :meth:`PairResult.rows` gives
-    them); the result is new rows and the events, as one :func:`analyze_video`
-    pass would have given them with the same ``min_area`` (px²) and ``min_speed``
-    (px/s) (None: the options' defaults): a scope deviates only where its row's
-    ``moving_area`` and ``speed`` reach them.
-    """
-    out = [dict(r) for r in rows]
-    scopes = list(dict.fromkeys(r["scope"] for r in out))
-    temporal = Temporal(
-        _expectations(expect, scopes),
-        smooth=smooth,
-        reference=reference,
-        compensate=compensate,
-        min_area=AnalysisOptions.min_area if min_area is None else min_area,
-        min_speed=AnalysisOptions.min_speed if min_speed is None else min_speed,
-    )
-
-    def nan(v: Any) -> float:
-        return math.nan if v is None else float(v)
-
-    i = 0
-    while i < len(out):
-        j = i
-        while j < len(out) and out[j]["pair"] == out[i]["pair"] and out[j]["t"] == out[i]["t"]:
-            j += 1
-        group = out[i:j]
-        values = {
-            r["scope"]: (
-                nan(r["direction_deg"]),
-                float(r["speed"]),
-                float(r["moving_fraction"]),
-                None
-                if r.get("object_direction_deg") is None and r.get("object_speed") is None
-                else nan(r["object_direction_deg"]),
-                None if r.get("object_speed") is None else float(r["object_speed"]),
-                None if r.get("moving_area") is None else float(r["moving_area"]),
-            )
-            for r in group
-        }
-        smoothed, alerts = temporal.update(float(group[0]["t"]), values)
-        for r in group:
-            if r["scope"] == "frame":
-                r["direction_smoothed_deg"] = _num(smoothed)
-            r["alert"] = bool(alerts.get(r["scope"], False))
-        i = j
-    return out, [e.to_dict() for e in temporal.events()]
 
 
 def _camera_moves(cam: CameraMotion | None) -> bool:

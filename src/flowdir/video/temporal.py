@@ -22,6 +22,11 @@ from .. import circular, motion
 from ..motion import FlowdirError
 from .results import _num
 
+#: The least moving area (px², source pixels) and speed (px/s) for a scope to count as
+#: moving, unless the options say otherwise (``AnalysisOptions.min_area``/``min_speed``).
+MIN_AREA = 100.0
+MIN_SPEED = 0.0
+
 __all__ = ["AlertTracker", "Event", "Expectation", "Temporal", "parse_expect"]
 
 
@@ -327,3 +332,63 @@ def _expectations(expect: Any, scopes: list[str]) -> dict[str, Expectation]:
             f"known: {', '.join(scopes)}"
         )
     return dict(expect)
+
+
+def replay(
+    rows: Sequence[dict[str, Any]],
+    *,
+    expect: Expectation | dict[str, Expectation] | None = None,
+    smooth: int = 5,
+    reference: str = "right-ccw",
+    compensate: bool = False,
+    min_area: float | None = None,
+    min_speed: float | None = None,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Recompute ``direction_smoothed_deg``, ``alert`` and the events from stored rows.
+
+    ``rows`` are one video's rows in time order (as :meth:`PairResult.rows` gives
+    them); the result is new rows and the events, as one :func:`analyze_video`
+    pass would have given them with the same ``min_area`` (px²) and ``min_speed``
+    (px/s) (None: the options' defaults): a scope deviates only where its row's
+    ``moving_area`` and ``speed`` reach them.
+    """
+    out = [dict(r) for r in rows]
+    scopes = list(dict.fromkeys(r["scope"] for r in out))
+    temporal = Temporal(
+        _expectations(expect, scopes),
+        smooth=smooth,
+        reference=reference,
+        compensate=compensate,
+        min_area=MIN_AREA if min_area is None else min_area,
+        min_speed=MIN_SPEED if min_speed is None else min_speed,
+    )
+
+    def nan(v: Any) -> float:
+        return math.nan if v is None else float(v)
+
+    i = 0
+    while i < len(out):
+        j = i
+        while j < len(out) and out[j]["pair"] == out[i]["pair"] and out[j]["t"] == out[i]["t"]:
+            j += 1
+        group = out[i:j]
+        values = {
+            r["scope"]: (
+                nan(r["direction_deg"]),
+                float(r["speed"]),
+                float(r["moving_fraction"]),
+                None
+                if r.get("object_direction_deg") is None and r.get("object_speed") is None
+                else nan(r["object_direction_deg"]),
+                None if r.get("object_speed") is None else float(r["object_speed"]),
+                None if r.get("moving_area") is None else float(r["moving_area"]),
+            )
+            for r in group
+        }
+        smoothed, alerts = temporal.update(float(group[0]["t"]), values)
+        for r in group:
+            if r["scope"] == "frame":
+                r["direction_smoothed_deg"] = _num(smoothed)
+            r["alert"] = bool(alerts.get(r["scope"], False))
+        i = j
+    return out, [e.to_dict() for e in temporal.events()]
