@@ -403,7 +403,8 @@ def _bomb_png(w: int, h: int) -> bytes:
     import zlib
 
     def chunk(kind: bytes, body: bytes) -> bytes:
-        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+        crc = struct.pack(">I", zlib.crc32(kind + body))
+        return struct.pack(">I", len(body)) + kind + body + crc
 
     ihdr = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)
     return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 4096))
@@ -416,7 +417,7 @@ def _bomb_jpeg(w: int, h: int) -> bytes:
     import cv2
     import numpy as np
 
-    ok, buf = cv2.imencode(".jpg", np.zeros((16, 16), np.uint8))
+    _, buf = cv2.imencode(".jpg", np.zeros((16, 16), np.uint8))
     data = bytearray(buf.tobytes())
     i = data.index(b"\xff\xc0")
     data[i + 5 : i + 9] = struct.pack(">HH", h, w)

@@ -151,4 +151,3 @@ def _server_class() -> type:
             super().handle_exit(sig, frame)  # type: ignore[arg-type]
 
     return Server
-
