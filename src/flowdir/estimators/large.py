@@ -321,6 +321,28 @@ def despeckle(flow: Flow, *, ksize: int = 5, threshold: float = 0.5) -> Flow:
     return out
 
 
+def _unexplained(
+    frame0: NDArray[np.uint8], frame1: NDArray[np.uint8], flow: Flow, step: int, level: float
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """On every ``step``-th pixel of each ``step``-th row: which are textured (a 3 px
+    diagonal neighbour differs by more than ``level``) and which of those ``flow``
+    leaves unexplained (|frame1(x + flow) − frame0(x)| > ``level``, nearest pixel).
+    Strided views, one gather: the check runs on every pair of a video."""
+    h, w = frame0.shape[:2]
+    o = step // 2
+    a = frame0[o : h - 3 : step, o : w - 3 : step].astype(np.int16)
+    textured = (
+        np.abs(a - frame0[o + 3 : h : step, o + 3 : w : step][: a.shape[0], : a.shape[1]]) > level
+    )
+    f = flow[o : h - 3 : step, o : w - 3 : step]
+    xs = np.arange(o, w - 3, step, dtype=np.float64)[None, :]
+    ys = np.arange(o, h - 3, step, dtype=np.float64)[:, None]
+    x1 = np.clip(np.rint(xs + f[..., 0]), 0, w - 1).astype(np.intp)
+    y1 = np.clip(np.rint(ys + f[..., 1]), 0, h - 1).astype(np.intp)
+    bad = textured & (np.abs(frame1[y1, x1].astype(np.int16) - a) > level)
+    return textured, bad
+
+
 def unresolved_fraction(
     frame0: NDArray[np.uint8],
     frame1: NDArray[np.uint8],
@@ -334,24 +356,16 @@ def unresolved_fraction(
     On every ``step``-th pixel of each ``step``-th row, the gray-level difference
     |frame1(x + flow) − frame0(x)| (nearest pixel) is compared with ``level``; pixels of
     frame0 flat enough that any vector would explain them (a 3 px neighbourhood
-    within ``level`` of the pixel) do not count. About 0.1 ms on 640×480.
+    within ``level`` of the pixel) do not count.
 
     Returns
     -------
     float
         In [0, 1]; 0 when no sampled pixel is textured.
     """
-    h, w = frame0.shape[:2]
-    ys, xs = np.mgrid[step // 2 : h - 3 : step, step // 2 : w - 3 : step]
-    a = frame0[ys, xs].astype(np.int16)
-    textured = np.abs(a - frame0[ys + 3, xs + 3]) > level
-    if not textured.any():
-        return 0.0
-    ys, xs, a = ys[textured], xs[textured], a[textured]
-    f = flow[ys, xs]
-    x1 = np.clip(np.rint(xs + f[:, 0]), 0, w - 1).astype(np.intp)
-    y1 = np.clip(np.rint(ys + f[:, 1]), 0, h - 1).astype(np.intp)
-    return float(np.mean(np.abs(frame1[y1, x1].astype(np.int16) - a) > level))
+    textured, bad = _unexplained(frame0, frame1, flow, step, level)
+    n = int(np.count_nonzero(textured))
+    return float(np.count_nonzero(bad)) / n if n else 0.0
 
 
 def unresolved_cells(
@@ -377,14 +391,7 @@ def unresolved_cells(
     float
         In [0, 1]; 0 when the frame holds no whole cell.
     """
-    h, w = frame0.shape[:2]
-    ys, xs = np.mgrid[step // 2 : h - 3 : step, step // 2 : w - 3 : step]
-    a = frame0[ys, xs].astype(np.int16)
-    textured = np.abs(a - frame0[ys + 3, xs + 3]) > level
-    f = flow[ys, xs]
-    x1 = np.clip(np.rint(xs + f[..., 0]), 0, w - 1).astype(np.intp)
-    y1 = np.clip(np.rint(ys + f[..., 1]), 0, h - 1).astype(np.intp)
-    bad = textured & (np.abs(frame1[y1, x1].astype(np.int16) - a) > level)
+    textured, bad = _unexplained(frame0, frame1, flow, step, level)
     k = max(1, cell // step)
     rows, cols = bad.shape[0] // k, bad.shape[1] // k
     if rows == 0 or cols == 0:
