@@ -26,5 +26,11 @@ MEASURED: dict[str, tuple[float, float, float]] = {
     "horn-schunck": (0.418, 5.13, 326.6),
 }
 
-#: name -> largest whole-frame shift (px) of a 640×480 texture found with mean EPE < 0.5 px
-MEASURED_REACH: dict[str, float] = {}
+#: name -> largest whole-frame shift (px) of a 640×480 texture found with
+#: mean EPE < 0.5 px (bench/accuracy.py's reach: shifts along (1, -0.4), stopping at the
+#: first failure; measured 2026-12-15, while the times above are the 2026-12-14 quiet run)
+MEASURED_REACH: dict[str, float] = {
+    "fast": 64,
+    "balanced": 64,
+    "accurate": 64,
+}
