@@ -34,6 +34,9 @@ NOT_RUN = {
     ("README.md", "make run"): "installs and starts the web app",
     ("README.md", "$ flowdir pair RubberWhale/"): "needs the Middlebury frames",
     ("README.md", "dask scheduler"): "needs a remote scheduler and workers",
+    ("README.md", "$ flowdir video ../shared/data/real/car-detection"): (
+        "needs the shared real clips; tests/test_real_clips.py checks what it shows"
+    ),
     ("docs/web.md", "curl -F frame0=@a.png"): "needs a running server",
     ("docs/web.md", "id=$(curl -s -F file=@traffic.mp4"): "needs a running server",
 }
