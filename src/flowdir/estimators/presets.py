@@ -275,7 +275,7 @@ _BALANCED_DIS = {
     "descent_iterations": 3,
     "refine_iterations": 0,
 }
-_BALANCED_LARGE: dict[str, Any] = {
+_SEEDED_MEDIUM_LARGE: dict[str, Any] = {
     "above": _LARGE_AT,
     "cells_above": _CELLS_AT,
     "levels": 2,
@@ -326,7 +326,7 @@ PRESETS: dict[str, Preset] = {
             },
             "refine_scale": 0.5,
             "refinement": {"iterations": 1},
-            "large": _BALANCED_LARGE,
+            "large": _SEEDED_MEDIUM_LARGE,
             "small": _SMALL,
         },
     ),
@@ -350,16 +350,7 @@ PRESETS: dict[str, Preset] = {
             # On the cached candidates of the 7 MPI-Sintel pairs, fused at half
             # resolution and despeckled: mean 21.00 px; with raw DIS medium as a third
             # candidate 21.42 (the previous set, weighted-median filtered: 21.49).
-            "large": {
-                "above": _LARGE_AT,
-                "cells_above": _CELLS_AT,
-                "levels": 2,
-                "keep": True,
-                "size": 31,
-                "fuse_levels": _FUSE_LEVELS,
-                "despeckle": _DESPECKLE,
-                "candidates": ({"seeded": True, "dis": {"preset": "medium"}},),
-            },
+            "large": _SEEDED_MEDIUM_LARGE,  # balanced's stage: its flow + seeded DIS medium
             "small": _SMALL,
         },
     ),
