@@ -320,3 +320,21 @@ def test_crossing_waits_until_the_track_has_travelled():
     for k, y in enumerate(ys):
         c.update([(1, (50.0, float(y)))], t=k * 0.1, ready=lambda item, k=k: k >= 4)
     assert c.counts("H") == (1, 0)
+
+
+def test_a_body_keeps_its_detection_rather_than_match_more_pairs():
+    """A walker's feet, confirmed as their own slower track just below the body's box,
+    and a speck at the body's edge: the body's track keeps the body's detection (the
+    feet's track coasts, the speck starts nothing) instead of taking the speck so that
+    both tracks are matched (the one-by-one clip's line-A double count, issue 12)."""
+    tr = Tracker(min_hits=3)
+    for k in range(10):  # 60 px/s up at 10 fps; the feet at 25 px/s from pair 6
+        y = 60 - 6 * k
+        dets = [_det(360, y, 180, 340, 0.0, -60.0)]
+        if k >= 6:
+            dets.append(_det(440, y + 320, 70, 40, 0.0, -25.0))
+        tr.update(dets, t=k * 0.1)
+    assert [t.id for t in tr.live if t.confirmed] == [1, 2]
+    body, speck = _det(360, 0, 180, 340, 0.0, -60.0), _det(396, 330, 24, 12, 0.0, -15.0)
+    live = tr.update([body, speck], t=1.0)
+    assert [(t.id, t.last.area) for t in live] == [(1, body.area)]

@@ -10,7 +10,10 @@ the object really goes — two objects passing each other stay apart.
 Assignment is :func:`scipy.optimize.linear_sum_assignment` on a cost mixing
 ``1 − IoU`` of the predicted and detected boxes, the centroid distance to the
 prediction and the velocity difference, both over a gate of ``max(gate_px,
-0.75 · box size)``; pairs beyond the gate, or moving opposite ways, never match.
+0.75 · box size)``; pairs beyond the gate, or moving opposite ways, never match,
+and a match must cost less than leaving the track and the detection unmatched
+(1: no overlap at the gate's edge), so a track coasts for a pair rather than give
+its body's detection to a fragment's track and take a speck at its edge.
 
 Life: a track is born tentative, is confirmed (and only then gets its id, 1, 2, …)
 after ``min_hits`` matched pairs in a row, and ends after ``max_misses``
@@ -38,7 +41,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from .. import circular, motion
 from ..motion import FlowdirError
@@ -47,6 +49,11 @@ from .segment import MovingObject, agree, merge
 __all__ = ["Track", "Tracker", "one_body"]
 
 _BIG = 1e6
+#: The cost of a match no better than none: a detection at the gate's edge that does
+#: not overlap the track's box costs 1. Leaving a track and a detection unmatched costs
+#: this together (half each), so the assignment never pairs a track with a poor
+#: detection just to match more pairs.
+_NO_MATCH = 1.0
 
 
 class Track:
@@ -417,9 +424,26 @@ class Tracker:
     def _assign(
         self, tracks: list[Track], objs: list[MovingObject], dt: float
     ) -> tuple[list[int], list[int]]:
+        """Tracks ↔ detections of least total cost, where leaving a track or a
+        detection unmatched costs ``_NO_MATCH / 2``.
+
+        A rectangular assignment alone matches as many pairs as it can: a track
+        then gives its body's detection to a fragment's track and takes a speck at
+        its edge, so that both are matched. With the option of no match (the
+        matrix padded by one dummy per track and per detection) a track coasts
+        for a pair rather than take a detection worse than none.
+        """
         if not tracks or not objs:
             return [], []
-        cost = np.full((len(tracks), len(objs)), _BIG)
+        # imported here: scipy.optimize costs a third of a second of every start-up
+        from scipy.optimize import linear_sum_assignment
+
+        nt, no = len(tracks), len(objs)
+        cost = np.full((nt + no, no + nt), _BIG)
+        cost[nt:, no:] = 0.0  # dummy with dummy: free
+        half = _NO_MATCH / 2
+        cost[np.arange(nt), no + np.arange(nt)] = half  # track i unmatched
+        cost[nt + np.arange(no), np.arange(no)] = half  # detection j unmatched
         for i, tr in enumerate(tracks):
             px, py = tr.position
             bx, by, bw, bh = tr.box
@@ -436,7 +460,8 @@ class Tracker:
                     continue
                 cost[i, j] = self.iou_weight * (1 - iou) + (1 - self.iou_weight) * min(dist, 1) + dv
         rows, cols = linear_sum_assignment(cost)
-        ok = cost[rows, cols] < _BIG
+        ok = (rows < nt) & (cols < no)
+        ok[ok] = cost[rows[ok], cols[ok]] < _NO_MATCH
         return rows[ok].tolist(), cols[ok].tolist()
 
 
