@@ -7,10 +7,13 @@ Target groups (one table each, target beside each number):
 
 * **Still** — synthetic still scenes (static texture + noise, a frozen frame, a
   brightness pulse) H.264 at CRF 18/23/28/35, and the real clips' annotated still
-  intervals (``frame_accurate``, ``uncertain`` bins left out, ±1 frame at the edges
-  left out): ≥ 98 % of pairs with no direction, no object rows, 0 alerts (alerts
-  whose span overlaps the interval; a per-object alert with no end ends with its
-  track).
+  intervals (``frame_accurate``, ``uncertain`` bins left out, the annotation's ±1
+  frame left out at both edges: the pairs from its first still frame + 1 to the
+  pair ending 1 frame before the frame where motion resumes, see
+  :func:`still_intervals`): ≥ 98 % of pairs with no direction, no object rows, 0
+  alerts (alerts whose span overlaps the interval; a per-object alert with no end
+  ends with its track). The alerts table also counts them against the annotated
+  frames exactly.
 * **Synthetic objects** — :meth:`flowdir.objects.synthetic.ObjectScene.standard` (four
   objects, lines V and H) at CRF 18/23/28/35, scored from the objects file by
   :func:`flowdir.objects.synthetic.score`: per-object median direction error ≤ 2°,
@@ -310,16 +313,25 @@ def true_counts(ann: dict[str, Any], end: float | None) -> dict[str, dict[float,
 
 
 def still_intervals(
-    ann: dict[str, Any], fps: float, end: float | None
+    ann: dict[str, Any], fps: float, end: float | None, *, slack: int = 1
 ) -> list[tuple[float, float]]:
-    """``frame_accurate`` still intervals [a, b), one frame off each edge, cut at ``end``."""
+    """The ``frame_accurate`` still intervals as pair-time ranges ``(lo, hi)``: a pair
+    [t, t + dt] is still when ``lo ≤ t`` and ``t + dt ≤ hi``; cut at ``end``.
+
+    An interval [a, b) runs from its first still frame a to the first frame b where
+    something moves again, so its still pairs are those from a to b − 1 frame (the
+    pair ending at frame b moves). The annotation puts first and last visible frames
+    at ±1 frame: ``slack`` frames come off each edge of that pair range (1: from
+    a + 1 frame to b − 2 frames; 0: the annotated frames exactly).
+    """
     f = 1.0 / fps
     out = []
     for a, b in ann["still_intervals"]["frame_accurate"]:
+        lo, hi = a + slack * f, b - (1 + slack) * f
         if end is not None:
-            b = min(b, end)
-        if b - a > 2 * f:
-            out.append((a + f, b - f))
+            hi = min(hi, end)
+        if hi - lo >= f - 1e-9:
+            out.append((lo, hi))
     return out
 
 
@@ -328,7 +340,7 @@ def uncertain_bins(ann: dict[str, Any]) -> list[tuple[float, float]]:
 
 
 def still_pairs(run, ivals, unc, eps=1e-6) -> list[dict[str, Any]]:
-    """Frame rows whose two frames lie in a (shrunk) still interval, off uncertain bins."""
+    """Frame rows of pairs inside a still range (:func:`still_intervals`), off uncertain bins."""
     out = []
     for r in frame_rows(run):
         t, t2 = float(r["t"]), float(r["t"]) + float(r["dt"])
@@ -337,6 +349,13 @@ def still_pairs(run, ivals, unc, eps=1e-6) -> list[dict[str, Any]]:
         ):
             out.append(r)
     return out
+
+
+def overlapping(
+    alerts: list[tuple[float, float, str]], ranges: list[tuple[float, float]]
+) -> list[tuple[float, float, str]]:
+    """The alerts (start, end, kind) whose span overlaps a still range."""
+    return [(s, e, k) for s, e, k in alerts if any(s < hi and e > lo for lo, hi in ranges)]
 
 
 def coverage(run: dict[str, Any], ann: dict[str, Any], end: float | None):
@@ -392,7 +411,8 @@ def bench_real(data: Path, tmp: Path, quick: bool):
         frames = {int(x["frame"]) for x in sp}
         nodir = sum(1 for x in sp if x["direction_deg"] == "") / max(len(sp), 1)
         objs = sum(1 for o in r["objects"] if int(o["frame"]) in frames)
-        al = [(s, e, k) for s, e, k in spans(r) if any(s < b and e > a for a, b in ivals)]
+        al = overlapping(spans(r), ivals)
+        exact = overlapping(spans(r), still_intervals(ann, fps, c.end, slack=0))
         still_rows.append(still_row(f"{c.name} still intervals", len(sp), nodir, objs, len(al)))
         alert_rows.append(
             [
@@ -400,7 +420,8 @@ def bench_real(data: Path, tmp: Path, quick: bool):
                 " ".join(c.args[:2]),
                 n_alerts(r),
                 f"{len(al)} (0)",
-                "; ".join(f"{k} {s:.2f}–{e:.2f}" for s, e, k in al) or "—",
+                f"{len(exact)}",
+                "; ".join(f"{k} {s:.2f}–{e:.2f}" for s, e, k in exact) or "—",
                 mark(not al),
             ]
         )
@@ -613,7 +634,15 @@ def main() -> None:
             parts.append(
                 table(
                     "Real clips: alerts in annotated still intervals",
-                    ["clip", "expect", "alerts (all)", "in still intervals", "which", ""],
+                    [
+                        "clip",
+                        "expect",
+                        "alerts (all)",
+                        "in still intervals (±1 frame)",
+                        "in still intervals (annotated frames exactly)",
+                        "which (exactly)",
+                        "",
+                    ],
                     alerts,
                 )
             )

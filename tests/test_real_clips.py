@@ -114,14 +114,19 @@ def _got_counts(r: dict[str, Any], line: str, heading: float) -> int:
 
 
 def _still(r: dict[str, Any]) -> tuple[list[tuple[float, float]], list[dict[str, Any]]]:
-    """The annotated still intervals inside the span, one frame off each edge, and the
-    pairs whose two frames lie in one (uncertain bins left out)."""
+    """The annotated still intervals inside the span as pair-time ranges, and the pairs
+    inside one (uncertain bins left out).
+
+    An interval [a, b) runs from its first still frame to the first frame where motion
+    resumes: its still pairs start at a or later and end by b − 1 frame. The annotation
+    gives first and last visible frames ±1 frame, so one frame comes off each edge of
+    that range: pairs from a + 1 frame to b − 2 frames."""
     f = 1.0 / float(r["ann"]["decode"]["fps"])
     t0, t1 = r["span"]
     ivals = []
     for a, b in r["ann"]["still_intervals"]["frame_accurate"]:
-        a, b = max(a, t0) + f, min(b, t1) - f
-        if b - a > f:
+        a, b = max(a + f, t0), min(b - 2 * f, t1)
+        if b - a >= f - 1e-9:
             ivals.append((a, b))
     unc = [(b["t0"], b["t1"]) for b in r["ann"]["bins"] if b.get("state") == "uncertain"]
     pairs = []
@@ -152,20 +157,6 @@ def _assert_still(r: dict[str, Any]) -> None:
     assert not bad, f"alerts overlapping still intervals (scope, track, start, end): {bad}"
 
 
-_FRAGMENTS = pytest.mark.xfail(
-    reason="issue 12 miss (bench/results/real_bench.md, 2026-12-15 08:06): one person splits "
-    "into two tracks and each counts its crossing (line A heading +90°: 2 crossings, annotated 1 "
-    "in both spans)",
-    strict=False,
-)
-_EARLY = pytest.mark.xfail(
-    reason="issue 12 miss (measured 2026-12-15): the frame alert and track 1's per-object "
-    "alert start at 14.08 s, inside the annotated still interval before a car enters "
-    "(frame 14.08-17.92 s, track 1 14.08-18.16 s)",
-    strict=False,
-)
-
-
 def test_car_park_line_counts(car):
     want = _expected_counts(car, "L1")
     assert want == {-90.0: 1, 90.0: 1}  # cars 2 (down) and 3 (up), from the annotation
@@ -174,7 +165,6 @@ def test_car_park_line_counts(car):
         assert abs(got - n) <= 0.2 * n, f"L1 heading {h:+.0f}°: {got} crossings, annotated {n}"
 
 
-@_EARLY
 def test_car_park_still_interval(car):
     _assert_still(car)
 
@@ -183,7 +173,6 @@ def test_people_still_intervals(people):
     _assert_still(people)
 
 
-@_FRAGMENTS
 def test_people_line_a(people):
     want = _expected_counts(people, "A")
     assert want == {-90.0: 0, 90.0: 1}  # person 1 or 2 walks in (up the screen)
