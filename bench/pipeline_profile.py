@@ -107,7 +107,7 @@ def patch(tm: Timers) -> list[tuple[Any, str, Any]]:
 
     import cv2
 
-    from flowdir import estimators, moving
+    from flowdir import estimators, field, moving
     from flowdir._results import RowWriter
     from flowdir.estimators import opencv, presets, refine
     from flowdir.field import FlowField
@@ -166,6 +166,9 @@ def patch(tm: Timers) -> list[tuple[Any, str, Any]]:
     put(moving, "scene_motion", tm.wrap("evidence/camera (scene_motion)", moving.scene_motion))
     put(pipeline, "_object_cells", tm.wrap("object cells", pipeline._object_cells))
     put(FlowField, "statistics", tm.wrap("statistics", FlowField.statistics))
+    # the pipeline reads the flow once on the statistics' grid, for the frame and regions
+    put(field._Sampled, "__init__", tm.wrap("statistics", field._Sampled.__init__))
+    put(field._Sampled, "statistics", tm.wrap("statistics", field._Sampled.statistics))
     put(seg, "segment", tm.wrap("segmentation", seg.segment))
     put(Persistence, "update", tm.wrap("still gate", Persistence.update))
     put(ObjectStage, "update", tm.wrap("tracking + lines", ObjectStage.update))
@@ -251,6 +254,9 @@ def main() -> None:
     ap.add_argument("--no-objects-too", action="store_true", help="also profile --no-objects")
     ap.add_argument("--annotate", action="store_true", help="also profile --annotate")
     args = ap.parse_args()
+    from flowdir.video import keep_freed_memory
+
+    keep_freed_memory()  # as `flowdir video` does: freed buffers are reused, not page-faulted
     clip = args.clip
     if clip is None:
         sys.path.insert(0, str(Path(__file__).parent))

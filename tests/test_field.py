@@ -251,3 +251,56 @@ def test_statistics_takes_a_fitted_camera():
     assert s.camera is cam
     assert s.objects.dominant_direction == pytest.approx(0.0, abs=1e-3)
     assert s.objects.speed_median == pytest.approx(3.0, abs=1e-3)
+
+
+def test_sorted_order_statistics_are_numpys():
+    """The statistics' median and percentiles (one sort) give numpy's numbers exactly."""
+    from flowdir.field import _median, _percentiles
+
+    rng = np.random.default_rng(3)
+    for n in [1, 2, 3, 4, 5, 10, 11, 99, 100, 4801, 19200]:
+        for a in (
+            rng.gamma(2.0, 3.0, n).astype(np.float32),
+            np.round(rng.uniform(0, 5, n)).astype(np.float32),  # ties
+        ):
+            assert _percentiles(a) == tuple(float(v) for v in np.percentile(a, [10, 50, 90]))
+            assert _median(a) == float(np.median(a))
+    a = np.array([1.0, np.nan, 2.0], np.float32)
+    assert all(math.isnan(v) for v in (*_percentiles(a), _median(a)))
+
+
+def test_moving_mask_read_on_the_sample_grid():
+    """A moving mask on a step grid read at every sample-th pixel (x, y) is cell
+    (x // step, y // step), the last cell past the grid's end."""
+    from flowdir.field import _moving_on
+
+    rng = np.random.default_rng(4)
+    for step, sample, (h, w) in [(2, 4, (480, 640)), (2, 4, (483, 641)), (2, 2, (50, 70)),
+                                 (2, 3, (50, 70)), (4, 2, (61, 83)), (1, 4, (40, 41))]:  # fmt: skip
+        m = rng.random((-(-h // step), -(-w // step))) > 0.5
+        rows = [min(y // step, m.shape[0] - 1) for y in range(0, h, sample)]
+        cols = [min(x // step, m.shape[1] - 1) for x in range(0, w, sample)]
+        assert np.array_equal(_moving_on(m, step, (h, w), sample), m[np.ix_(rows, cols)])
+
+
+def test_frame_and_regions_in_one_pass_equal_each_alone():
+    """One read of the sample grid serves the frame and the regions: each scope's
+    statistics are those of its own FlowField.statistics call."""
+    from flowdir.field import _Sampled
+
+    rng = np.random.default_rng(5)
+    dx = rng.normal(1.5, 1.0, (96, 128)).astype(np.float32)
+    dy = rng.normal(-0.5, 1.0, (96, 128)).astype(np.float32)
+    f = FlowField(dx, dy, dt=0.04, valid=rng.random((96, 128)) > 0.1)
+    moving = rng.random((48, 64)) > 0.4
+    regions = [
+        None,
+        Region("a", rect=(10, 20, 50, 30)),
+        Region("p", polygon=((5, 5), (90, 10), (40, 80))),
+    ]
+    for mov in (None, moving):
+        grid = _Sampled(f, 3, moving=mov, moving_step=2)
+        for r in regions:
+            one = f.statistics(region=r, sample=3, moving=mov, moving_step=2, noise_floor=0.3)
+            assert grid.statistics(region=r, noise_floor=0.3) == one
+        assert grid.statistics() == f.statistics(sample=3, moving=mov, moving_step=2)

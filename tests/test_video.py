@@ -419,3 +419,67 @@ def test_keep_freed_memory_takes_on_glibc() -> None:
 
     # mallopt answers 0 for a value out of its range: both settings must be accepted
     assert keep_freed_memory() is (platform.libc_ver()[0] == "glibc")
+
+
+def _cells_by_definition(evidence, flow, threshold=2.0, min_area=500.0):
+    """The object cells as their rule states it: the components of evidence ∪ (changed
+    and moving ≥ 0.5 px), those near (8 cells), over 64 px or under min_area dropped
+    back to the evidence."""
+    from flowdir.moving import MIN_NOISE
+
+    st, mask = evidence.step, evidence.mask
+    h, w = mask.shape
+    fx, fy = flow.dx[::st, ::st][:h, :w], flow.dy[::st, ::st][:h, :w]
+    changed = evidence.null_residual > threshold * max(evidence.noise, MIN_NOISE)
+    wide = mask | (changed & (fx * fx + fy * fy > 0.25))
+    n, labels = cv2.connectedComponents(wide.astype(np.uint8), connectivity=8)
+    out = mask.copy()
+    for i in range(1, n):
+        comp = labels == i
+        ys, xs = np.nonzero(comp)
+        near = any(
+            mask[max(0, y - 8) : y + 9, max(0, x - 8) : x + 9].any()
+            for y, x in zip(ys, xs, strict=True)
+        )
+        big = max(np.ptp(ys) + 1, np.ptp(xs) + 1) * st > 64
+        if not (near or big or comp.sum() * st * st < min_area):
+            out |= comp
+    return out
+
+
+def test_object_cells_follow_their_rule():
+    from flowdir.field import FlowField
+    from flowdir.moving import MotionEvidence
+    from flowdir.video.pipeline import _object_cells
+
+    rng = np.random.default_rng(7)
+    for _ in range(60):
+        st = int(rng.choice([2, 4]))
+        hc, wc = int(rng.integers(8, 60)), int(rng.integers(8, 60))
+        shape = (hc * st - int(rng.integers(0, st)), wc * st - int(rng.integers(0, st)))
+        flow = FlowField(
+            rng.normal(0, rng.uniform(0.2, 1.5), shape), rng.normal(0, rng.uniform(0.2, 1.5), shape)
+        )
+        null = (rng.random((hc, wc)) * 10).astype(np.float32)
+        mask = np.zeros((hc, wc), bool)
+        for _ in range(int(rng.integers(0, 3))):
+            y, x = rng.integers(0, hc), rng.integers(0, wc)
+            mask[y : y + rng.integers(1, 12), x : x + rng.integers(1, 12)] = True
+        ev = MotionEvidence(mask, st, float(rng.uniform(1, 4)), 0, 0, 1, 0, null, null)
+        min_area = float(rng.choice([16, 100, 500]))
+        got = _object_cells(ev, flow, min_area=min_area)
+        assert np.array_equal(got, _cells_by_definition(ev, flow, min_area=min_area))
+
+
+def test_cells_at_full_resolution_repeat_each_cell():
+    from flowdir.video.pipeline import _cells_at
+
+    rng = np.random.default_rng(8)
+    for st, (hc, wc), shape in [(2, (240, 320), (480, 640)), (2, (241, 321), (481, 641)),
+                                (4, (30, 40), (118, 161)), (1, (9, 7), (9, 7))]:  # fmt: skip
+        cells = rng.random((hc, wc)) > 0.5
+        want = np.zeros(shape, bool)
+        ys, xs = np.mgrid[0 : shape[0], 0 : shape[1]]
+        inside = (ys // st < hc) & (xs // st < wc)
+        want[inside] = cells[ys[inside] // st, xs[inside] // st]
+        assert np.array_equal(_cells_at(cells, st, shape), want)

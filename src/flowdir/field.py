@@ -12,6 +12,7 @@ re-exported here.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import asdict, dataclass, field
@@ -206,38 +207,14 @@ class FlowField:
             moving pixels' directions are multi-modal (:func:`flowdir.circular.modes`),
             with ``direction_share`` and ``direction2``/``direction2_share``.
         """
-        k = int(sample)
-        if k < 1:
-            raise FlowdirError(f"sample must be a whole number ≥ 1; got {sample!r}")
-        dx, dy = (self.dx, self.dy) if k == 1 else (self.dx[::k, ::k], self.dy[::k, ::k])
-        sel, n_region = self._selection(region, use_valid, k)
-        floor = (
-            _noise_floor(dx, dy, sel) if noise_floor is None else motion._check_floor(noise_floor)
+        return _Sampled(self, sample, moving, moving_step, use_valid).statistics(
+            reference=reference,
+            units=units,
+            region=region,
+            noise_floor=noise_floor,
+            camera=camera,
+            min_area=min_area,
         )
-        mov = None if moving is None else _moving_on(moving, moving_step, self.shape, k)
-        out = _stats(dx, dy, sel, n_region, floor, self.dt, reference, units, mov, k)
-        if out.moving_area < min_area:
-            out = out.still()
-        if camera is None:
-            return out
-        if isinstance(camera, CameraMotion):
-            cam = camera
-        else:
-            model = motion._choice("camera", camera, ("affine", "homography"))
-            cam = _fit_camera(
-                dx, dy, sel, model, max(floor, 0.1), reference, units, self.dt, k, self.shape
-            )
-        if cam is None:
-            return FlowStats(**{**out.__dict__, "camera": None, "objects": None})
-        if mov is not None and not mov.any():
-            ox, oy = dx, dy  # nothing moves: the camera's flow is never read
-        else:
-            cx, cy = cam.flow(dx.shape, step=k)
-            ox, oy = dx - cx, dy - cy
-        objects = _stats(ox, oy, sel, n_region, floor, self.dt, reference, units, mov, k)
-        if objects.moving_area < min_area:
-            objects = objects.still()
-        return FlowStats(**{**out.__dict__, "camera": cam, "objects": objects})
 
     def grid_statistics(
         self, rows: int, cols: int, **kwargs: Any
@@ -314,6 +291,87 @@ def forward_backward_mask(
     bound = alpha * (forward.dx**2 + forward.dy**2 + bdx**2 + bdy**2) + beta
     inside = (mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)
     return (err < bound) & inside
+
+
+class _Sampled:
+    """A field read once on its ``sample`` grid, for the statistics of the frame and of
+    any number of regions (:meth:`FlowField.statistics` is one of these per call).
+
+    The grid's dx, dy (and valid, moving) are contiguous copies of every ``sample``-th
+    pixel, made once: each scope's statistics then gather from small dense arrays.
+    """
+
+    def __init__(
+        self,
+        flow: FlowField,
+        sample: int = 1,
+        moving: NDArray[np.bool_] | None = None,
+        moving_step: int = 1,
+        use_valid: bool = True,
+    ) -> None:
+        k = int(sample)
+        if k < 1:
+            raise FlowdirError(f"sample must be a whole number ≥ 1; got {sample!r}")
+        self.flow, self.k = flow, k
+        if k == 1:
+            self.dx, self.dy = flow.dx, flow.dy
+        else:
+            self.dx = np.ascontiguousarray(flow.dx[::k, ::k])
+            self.dy = np.ascontiguousarray(flow.dy[::k, ::k])
+        valid = flow.valid if use_valid else None
+        self.valid = None if valid is None else np.ascontiguousarray(valid[::k, ::k])
+        self.moving = None if moving is None else _moving_on(moving, moving_step, flow.shape, k)
+
+    def _selection(self, region: Region | None) -> tuple[NDArray[np.bool_] | None, int]:
+        """As :meth:`FlowField._selection`, on this grid."""
+        if region is None:
+            sel, n_region = None, self.dx.size
+        else:
+            sel = _region_mask(region, self.flow.shape)[:: self.k, :: self.k]
+            n_region = int(np.count_nonzero(sel))
+        if self.valid is not None:
+            sel = self.valid if sel is None else sel & self.valid
+        return sel, n_region
+
+    def statistics(
+        self,
+        *,
+        reference: str = "right-ccw",
+        units: motion.Units = "deg",
+        region: Region | None = None,
+        noise_floor: float | None = None,
+        camera: CameraModel | CameraMotion | None = None,
+        min_area: float = 0.0,
+    ) -> FlowStats:
+        """:meth:`FlowField.statistics` of this grid (its parameters)."""
+        dx, dy, k, mov, dt = self.dx, self.dy, self.k, self.moving, self.flow.dt
+        sel, n_region = self._selection(region)
+        floor = (
+            _noise_floor(dx, dy, sel) if noise_floor is None else motion._check_floor(noise_floor)
+        )
+        out = _stats(dx, dy, sel, n_region, floor, dt, reference, units, mov, k)
+        if out.moving_area < min_area:
+            out = out.still()
+        if camera is None:
+            return out
+        if isinstance(camera, CameraMotion):
+            cam = camera
+        else:
+            model = motion._choice("camera", camera, ("affine", "homography"))
+            cam = _fit_camera(
+                dx, dy, sel, model, max(floor, 0.1), reference, units, dt, k, self.flow.shape
+            )
+        if cam is None:
+            return dataclasses.replace(out, camera=None, objects=None)
+        if mov is not None and not mov.any():
+            ox, oy = dx, dy  # nothing moves: the camera's flow is never read
+        else:
+            cx, cy = cam.flow(dx.shape, step=k)
+            ox, oy = dx - cx, dy - cy
+        objects = _stats(ox, oy, sel, n_region, floor, dt, reference, units, mov, k)
+        if objects.moving_area < min_area:
+            objects = objects.still()
+        return dataclasses.replace(out, camera=cam, objects=objects)
 
 
 # --- regions ------------------------------------------------------------------------
@@ -571,11 +629,43 @@ def _noise_floor(dx: NDArray, dy: NDArray, mask: NDArray[np.bool_] | None) -> fl
         r2 = r2[mask[::2, ::2]]
     if r2.size == 0:
         return MIN_NOISE_FLOOR
-    sigma = math.sqrt(float(np.median(r2))) / _MEDIAN_RESIDUAL_PER_SIGMA
+    sigma = math.sqrt(_median(r2.ravel())) / _MEDIAN_RESIDUAL_PER_SIGMA
     return max(4.0 * sigma, MIN_NOISE_FLOOR)
 
 
 _MEDIAN_RESIDUAL_PER_SIGMA = 1.0905
+
+
+# np.median and np.percentile select with np.partition, which for two or more ranks is
+# 6× slower than sorting the whole sample (numpy sorts float32 with SIMD): the same order
+# statistics, combined as numpy combines them, give the same numbers.
+
+
+def _median(a: NDArray) -> float:
+    """``float(np.median(a))`` of a non-empty 1-D array, by one sort."""
+    s = np.sort(a)
+    if np.isnan(s[-1]):
+        return math.nan
+    h = s.size // 2
+    return float(np.mean(s[h - 1 : h + 1] if s.size % 2 == 0 else s[h : h + 1]))
+
+
+_QUANTILES = np.array([0.1, 0.5, 0.9])
+
+
+def _percentiles(a: NDArray) -> tuple[float, float, float]:
+    """``np.percentile(a, [10, 50, 90])`` (linear method) of a non-empty 1-D array."""
+    s = np.sort(a)
+    if np.isnan(s[-1]):
+        return math.nan, math.nan, math.nan
+    v = (s.size - 1) * _QUANTILES
+    lo = v.astype(np.intp)  # ⌊v⌋, v ≥ 0
+    g = v - lo
+    lo_v, hi_v = s[lo], s[np.minimum(lo + 1, s.size - 1)]
+    d = hi_v - lo_v
+    # numpy's lerp: from the nearer end, so that the ends are exact
+    r = np.where(g >= 0.5, hi_v - d * (1 - g), lo_v + d * g)
+    return float(r[0]), float(r[1]), float(r[2])
 
 
 @functools.lru_cache(maxsize=64)
@@ -619,7 +709,7 @@ def _stats(
     total = float(lm.sum(dtype=np.float64))
     mean = circular.from_sums(sx, sy, total, int(lm.size), reference=reference, units=units)
     if lm.size:
-        p10, p50, p90 = (float(v) for v in np.percentile(lm, [10, 50, 90]))
+        p10, p50, p90 = _percentiles(lm)
         smean = total / lm.size
         if dt is not None:
             p10, p50, p90, smean = p10 / dt, p50 / dt, p90 / dt, smean / dt
@@ -665,8 +755,14 @@ def _moving_on(
     if m.ndim != 2 or step < 1:
         raise FlowdirError(f"moving must be a 2-D mask on a grid of step ≥ 1; got {m.shape}")
     h, w = shape
-    if step == sample and m.shape == (len(range(0, h, sample)), len(range(0, w, sample))):
+    nh, nw = len(range(0, h, sample)), len(range(0, w, sample))
+    if step == sample and m.shape == (nh, nw):
         return m
+    if sample % step == 0:  # rows (i·sample) // step = i·r: a strided view, no gather
+        r = sample // step
+        sub = m[::r, ::r]
+        if sub.shape[0] >= nh and sub.shape[1] >= nw:
+            return np.ascontiguousarray(sub[:nh, :nw])
     rows = np.minimum(np.arange(0, h, sample) // step, m.shape[0] - 1)
     cols = np.minimum(np.arange(0, w, sample) // step, m.shape[1] - 1)
     return m[np.ix_(rows, cols)]

@@ -26,7 +26,6 @@ are converted to the processed frames, flow statistics and objects back
 from __future__ import annotations
 
 import collections
-import dataclasses
 import math
 import os
 import threading
@@ -40,7 +39,7 @@ import cv2
 import numpy as np
 
 from .._results import RowWriter, write_rows
-from ..field import CameraMotion, FlowField, FlowStats, Region, grid_regions
+from ..field import CameraMotion, FlowField, FlowStats, Region, _Sampled, grid_regions
 from ..motion import FlowdirError
 from ..objects.lines import CountingLine
 from ..objects.stage import COUNT_COLUMNS, OBJECT_COLUMNS, ObjectStage, to_source
@@ -52,6 +51,7 @@ from .results import (
     PairResult,
     VideoResult,
     _series_rows,
+    _stats_to_source,
     summarize_rows,
 )
 from .sources import Frame, StreamProblem, _Prefetch, _Source, open_source
@@ -102,38 +102,6 @@ def _scaled_region(r: Region, s: float) -> Region:
     return Region(r.name, None, tuple((px * s, py * s) for px, py in r.polygon or ()))
 
 
-def _camera_to_source(c: CameraMotion | None, k: float) -> CameraMotion | None:
-    """A camera motion fitted on frames resized by 1/``k``, in source pixels: the
-    linear part stays, translations and speeds × ``k`` (M_src = S⁻¹ M S)."""
-    if c is None or k == 1:
-        return c
-    m = [list(row) for row in c.matrix]
-    m[0][2] *= k
-    m[1][2] *= k
-    m[2][0] /= k
-    m[2][1] /= k
-    return dataclasses.replace(c, matrix=m, dx=c.dx * k, dy=c.dy * k, speed=c.speed * k)
-
-
-def _stats_to_source(s: FlowStats, k: float) -> FlowStats:
-    """Statistics of a flow in processed pixels as source pixels (``k`` = 1/scale)."""
-    if k == 1:
-        return s
-    px = {
-        f: getattr(s, f) * k
-        for f in ("speed_median", "speed_mean", "speed_p10", "speed_p90", "mean_dx", "mean_dy")
-    }
-    px["noise_floor"] = s.noise_floor * k
-    if hasattr(s, "moving_area"):  # px² of the analysed frame
-        px["moving_area"] = s.moving_area * k * k
-    return dataclasses.replace(
-        s,
-        **px,
-        camera=_camera_to_source(s.camera, k),
-        objects=None if s.objects is None else _stats_to_source(s.objects, k),
-    )
-
-
 def _object_cells(
     evidence: Any, flow: FlowField, threshold: float = 2.0, min_area: float = 500.0
 ) -> Any:
@@ -155,23 +123,66 @@ def _object_cells(
     from ..moving import MIN_NOISE
 
     st = evidence.step
+    mask = evidence.mask
     null = evidence.null_residual
     h, w = null.shape
-    fx, fy = flow.dx[::st, ::st][:h, :w], flow.dy[::st, ::st][:h, :w]
+    # Only cells the evidence left out can be added: test the flow there alone (a few
+    # hundred cells, not the grid), read at the cells' pixels (step·j, step·i).
     changed = null > np.float32(threshold * max(float(evidence.noise), MIN_NOISE))
-    wide = evidence.mask | (changed & (fx * fx + fy * fy > 0.25))
-    if not wide.any():
-        return wide
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(wide.view(np.uint8), connectivity=8)
-    # components the evidence covers, or comes near (within 8 cells): there the
-    # evidence speaks for the mover and the rest is its smear or its shadow; and
-    # big ones (over 64 px): the flow of a big body is not smoothed away
-    near = cv2.dilate(evidence.mask.view(np.uint8), np.ones((17, 17), np.uint8)).view(bool)
-    held = np.zeros(n, bool)
-    held[labels[near & wide]] = True
+    ys, xs = np.nonzero(changed & ~mask)
+    fx, fy = flow.dx[ys * st, xs * st], flow.dy[ys * st, xs * st]
+    fast = fx * fx + fy * fy > 0.25
+    ys, xs = ys[fast], xs[fast]
+    if ys.size == 0:
+        return mask  # the wide cells are the evidence's: every component is held
+    # A component the evidence covers or comes near (within 8 cells) is held: the
+    # evidence speaks for the mover there, the rest is its smear or its shadow. Only
+    # components wholly outside `near` can be added, so only those are measured.
+    wide = mask.copy()
+    wide[ys, xs] = True
+    if mask.any():
+        far = ~cv2.dilate(mask.view(np.uint8), np.ones((17, 17), np.uint8)).view(bool)[ys, xs]
+        ys, xs = ys[far], xs[far]
+        if ys.size == 0:
+            return mask
+    # 16-bit labels are 3× faster to count; 8-connected components of an h×w grid
+    # number at most ⌈h/2⌉·⌈w/2⌉
+    ltype = cv2.CV_16U if -(-h // 2) * -(-w // 2) < 1 << 16 else cv2.CV_32S
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        wide.view(np.uint8), 8, ltype, cv2.CCL_DEFAULT
+    )
+    lab = labels[ys, xs]
+    # wholly outside `near`: all its cells are among the candidates
+    free = np.bincount(lab, minlength=n) == stats[:, cv2.CC_STAT_AREA]
+    # and not big (over 64 px: the flow of a big body is not smoothed away) nor
+    # under min_area (flicker)
     big = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) * st > 64
-    held |= big | (stats[:, cv2.CC_STAT_AREA] * st * st < min_area)
-    return evidence.mask | (wide & ~held[labels])
+    free &= ~big & (stats[:, cv2.CC_STAT_AREA] * st * st >= min_area)
+    keep = free[lab]
+    if not keep.any():
+        return mask
+    out = mask.copy()
+    out[ys[keep], xs[keep]] = True
+    return out
+
+
+def _cells_at(cells: Any, step: int, shape: tuple[int, int]) -> Any:
+    """A cell grid's mask at full resolution ``shape``: pixel (x, y) is cell
+    (x // step, y // step), False past the grid. Nearest-neighbour resizing by a whole
+    factor repeats each cell exactly, at half np.repeat's cost."""
+    hc, wc = cells.shape
+    up = cells
+    if step > 1:
+        up = cv2.resize(
+            cells.view(np.uint8), (wc * step, hc * step), interpolation=cv2.INTER_NEAREST
+        ).view(bool)
+    h, w = shape
+    if up.shape == (h, w):
+        return up
+    full = np.zeros((h, w), bool)
+    up = up[:h, :w]
+    full[: up.shape[0], : up.shape[1]] = up
+    return full
 
 
 def _camera_moves(cam: CameraMotion | None) -> bool:
@@ -300,16 +311,18 @@ def track(
         (against its sway); with a moving one, every pixel above the flow's noise floor,
         the camera's motion and the objects' motion relative to it apart (``.camera``,
         ``.objects``): a pan is motion on screen, not a still scene."""
-        mov: dict[str, Any] = dict(sample=stats_step)
-        if not _camera_moves(cam):
-            mov.update(moving=evidence.mask, moving_step=evidence.step)
-        stats = flow.statistics(reference=reference, noise_floor=nf, camera=cam, **mov)
+        # the flow is read once on the statistics' grid, for the frame and every region
+        moves = _camera_moves(cam)
+        grid = _Sampled(
+            flow,
+            stats_step,
+            moving=None if moves else evidence.mask,
+            moving_step=evidence.step,
+        )
+        stats = grid.statistics(reference=reference, noise_floor=nf, camera=cam)
         per_region = {
             n: _stats_to_source(
-                flow.statistics(
-                    reference=reference, noise_floor=stats.noise_floor, region=r, **mov
-                ),
-                k,
+                grid.statistics(reference=reference, noise_floor=stats.noise_floor, region=r), k
             )
             for n, r in named.items()
         }
@@ -438,11 +451,7 @@ def track(
             ]
         flux = None
         if lines_px:
-            st = evidence.step  # the object cells at full resolution
-            h, w = flow.shape
-            full = np.zeros((h, w), bool)
-            up = np.repeat(np.repeat(cells, st, 0), st, 1)[:h, :w]
-            full[: up.shape[0], : up.shape[1]] = up
+            full = _cells_at(cells, evidence.step, flow.shape)
             flux = {ln.name: tuple(v * k * k for v in ln.flux(flow, mask=full)) for ln in lines_px}
         return analyse(flow, evidence, cam), evidence, objs, flux, cam
 

@@ -10,6 +10,7 @@ Non-finite numbers become None in rows (JSON-ready).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -19,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import circular, motion
-from ..field import FlowField, FlowStats
+from ..field import CameraMotion, FlowField, FlowStats
 
 if TYPE_CHECKING:
     from .sources import Frame
@@ -33,6 +34,38 @@ __all__ = [
     "summarize",
     "summarize_rows",
 ]
+
+
+def _camera_to_source(c: CameraMotion | None, k: float) -> CameraMotion | None:
+    """A camera motion fitted on frames resized by 1/``k``, in source pixels: the
+    linear part stays, translations and speeds × ``k`` (M_src = S⁻¹ M S)."""
+    if c is None or k == 1:
+        return c
+    m = [list(row) for row in c.matrix]
+    m[0][2] *= k
+    m[1][2] *= k
+    m[2][0] /= k
+    m[2][1] /= k
+    return dataclasses.replace(c, matrix=m, dx=c.dx * k, dy=c.dy * k, speed=c.speed * k)
+
+
+def _stats_to_source(s: FlowStats, k: float) -> FlowStats:
+    """Statistics of a flow in processed pixels as source pixels (``k`` = 1/scale)."""
+    if k == 1:
+        return s
+    px = {
+        f: getattr(s, f) * k
+        for f in ("speed_median", "speed_mean", "speed_p10", "speed_p90", "mean_dx", "mean_dy")
+    }
+    px["noise_floor"] = s.noise_floor * k
+    if hasattr(s, "moving_area"):  # px² of the analysed frame
+        px["moving_area"] = s.moving_area * k * k
+    return dataclasses.replace(
+        s,
+        **px,
+        camera=_camera_to_source(s.camera, k),
+        objects=None if s.objects is None else _stats_to_source(s.objects, k),
+    )
 
 
 def _num(v: float | None) -> float | None:
