@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -166,9 +167,16 @@ def accuracy(clips: dict[str, Path], method: str) -> list[tuple]:
     return rows
 
 
+#: The timed processes' environment: as an installed flowdir runs, from compiled bytecode
+#: (pip writes .pyc files on install). Where PYTHONDONTWRITEBYTECODE is set (a sandbox),
+#: every ``flowdir video`` process would compile flowdir's modules from source again,
+#: ~0.1 s CPU a process that the bare loop (numpy, av and cv2 only) never pays.
+CHILD_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def timed(cmd: list[str]) -> float:
     t = time.perf_counter()
-    subprocess.run(cmd, check=True, capture_output=True)
+    subprocess.run(cmd, check=True, capture_output=True, env=CHILD_ENV)
     return time.perf_counter() - t
 
 
@@ -197,6 +205,7 @@ def main() -> None:
     args = ap.parse_args()
     work = args.workdir
     work.mkdir(parents=True, exist_ok=True)
+    CHILD_ENV["PYTHONPYCACHEPREFIX"] = str(work / "pycache")  # not in the source tree
     clips = {}
     for name in CLIPS:
         path = work / f"{name}-{args.frames}.mp4"

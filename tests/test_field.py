@@ -304,3 +304,17 @@ def test_frame_and_regions_in_one_pass_equal_each_alone():
             one = f.statistics(region=r, sample=3, moving=mov, moving_step=2, noise_floor=0.3)
             assert grid.statistics(region=r, noise_floor=0.3) == one
         assert grid.statistics() == f.statistics(sample=3, moving=mov, moving_step=2)
+
+
+def test_from_array_planes_are_the_channels():
+    rng = np.random.default_rng(6)
+    for arr in (
+        rng.normal(size=(37, 53, 2)).astype(np.float32),  # OpenCV's flow
+        rng.normal(size=(37, 53, 2)),  # float64
+        rng.normal(size=(53, 37, 2)).astype(np.float32).transpose(1, 0, 2),  # not contiguous
+    ):
+        f = FlowField.from_array(arr, dt=0.5)
+        assert f.dx.dtype == np.float32 and f.dx.flags.c_contiguous and f.dy.flags.c_contiguous
+        assert np.array_equal(f.dx, arr[..., 0].astype(np.float32))
+        assert np.array_equal(f.dy, arr[..., 1].astype(np.float32))
+        assert np.array_equal(f.to_array(), arr.astype(np.float32)) and f.dt == 0.5
