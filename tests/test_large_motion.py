@@ -71,3 +71,17 @@ def test_fuse_on_reduced_copies_keeps_the_right_candidate_and_despeckle_drops_sp
         large.fuse(a, b, [right], levels=-1)
     with pytest.raises(FlowdirError, match="ksize"):
         large.despeckle(right, ksize=7)
+
+
+def test_unresolved_shares_is_both_checks_from_one_sampling() -> None:
+    a, b = _shifted((40, 12))
+    found = np.zeros((*a.shape, 2), np.float32)
+    found[..., 0], found[..., 1] = 40, 12
+    for flow in (found, np.zeros_like(found), found.transpose(2, 0, 1).copy().transpose(1, 2, 0)):
+        fraction, cells = large.unresolved_shares(a, b, flow)
+        assert fraction == large.unresolved_fraction(a, b, flow)
+        assert cells == large.unresolved_cells(a, b, flow)
+    # the right flow fails no cell (the strip np.roll wraps around, 12% of the samples,
+    # lies beyond the last whole 64 px cell); no flow fails every cell of this texture
+    assert large.unresolved_shares(a, b, found)[1] == 0.0
+    assert large.unresolved_shares(a, b, np.zeros_like(found))[1] == 1.0

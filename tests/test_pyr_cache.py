@@ -27,3 +27,31 @@ def test_fast_flow_is_the_same_on_read_only_frames():
     a.flags.writeable = b.flags.writeable = False
     for _ in range(2):  # cold, then from the cache
         assert np.array_equal(estimate(a, b, method="fast").to_array(), ref)
+
+
+def test_halved_flow_is_doubled_and_its_planes_are_the_fields_own():
+    from flowdir.estimators import refine
+    from flowdir.field import FlowField
+
+    a = evaluate.texture((120, 160), seed=1).astype(np.uint8)
+    yy, xx = np.mgrid[0:60, 0:80].astype(np.float32)
+
+    def linear(s0, s1):  # a half-resolution flow that bilinear resizing keeps linear
+        assert s0.shape == (60, 80)
+        return np.dstack([0.1 * xx + 1.0, -0.05 * yy + 0.5]).astype(np.float32)
+
+    flow = refine.halved(linear, a, a)
+    assert flow.shape == (120, 160, 2) and flow.dtype == np.float32
+    # full-res pixel x sits at half-res (x + 0.5) / 2 - 0.5; vectors double
+    y, x = np.mgrid[0:120, 0:160].astype(np.float32)
+    inner = (slice(2, -2), slice(2, -2))
+    np.testing.assert_allclose(
+        flow[..., 0][inner], 2 * (0.1 * ((x + 0.5) / 2 - 0.5) + 1.0)[inner], atol=1e-5
+    )
+    np.testing.assert_allclose(
+        flow[..., 1][inner], 2 * (-0.05 * ((y + 0.5) / 2 - 0.5) + 0.5)[inner], atol=1e-5
+    )
+    f = FlowField.from_array(flow)
+    # the field's dx, dy are the planes the resize wrote, not copies
+    assert np.shares_memory(f.dx, flow) and np.shares_memory(f.dy, flow)
+    assert f.dx.flags.c_contiguous and f.dy.flags.c_contiguous

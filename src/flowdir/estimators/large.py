@@ -30,7 +30,14 @@ from ..motion import FlowdirError
 from . import opencv
 from .opencv import Flow, cached, call_opencv
 
-__all__ = ["despeckle", "fuse", "large_displacement", "unresolved_cells", "unresolved_fraction"]
+__all__ = [
+    "despeckle",
+    "fuse",
+    "large_displacement",
+    "unresolved_cells",
+    "unresolved_fraction",
+    "unresolved_shares",
+]
 
 
 def _reduce(img: NDArray[np.uint8], levels: int) -> NDArray[np.uint8]:
@@ -327,7 +334,8 @@ def _unexplained(
     """On every ``step``-th pixel of each ``step``-th row: which are textured (a 3 px
     diagonal neighbour differs by more than ``level``) and which of those ``flow``
     leaves unexplained (|frame1(x + flow) − frame0(x)| > ``level``, nearest pixel).
-    Strided views, one gather: the check runs on every pair of a video."""
+    Strided views, one flat gather, in-place rounding: the check runs on every pair of
+    a video. ``flow`` may be any (H, W, 2) view (the presets' is planar)."""
     h, w = frame0.shape[:2]
     o = step // 2
     a = frame0[o : h - 3 : step, o : w - 3 : step].astype(np.int16)
@@ -335,12 +343,61 @@ def _unexplained(
         np.abs(a - frame0[o + 3 : h : step, o + 3 : w : step][: a.shape[0], : a.shape[1]]) > level
     )
     f = flow[o : h - 3 : step, o : w - 3 : step]
-    xs = np.arange(o, w - 3, step, dtype=np.float64)[None, :]
-    ys = np.arange(o, h - 3, step, dtype=np.float64)[:, None]
-    x1 = np.clip(np.rint(xs + f[..., 0]), 0, w - 1).astype(np.intp)
-    y1 = np.clip(np.rint(ys + f[..., 1]), 0, h - 1).astype(np.intp)
-    bad = textured & (np.abs(frame1[y1, x1].astype(np.int16) - a) > level)
+    # float64 sums: x + dx rounds exactly as it always did (float32 would move ties)
+    x = np.add(f[..., 0], np.arange(o, w - 3, step, dtype=np.float64), dtype=np.float64)
+    y = np.add(f[..., 1], np.arange(o, h - 3, step, dtype=np.float64)[:, None], dtype=np.float64)
+    np.clip(np.rint(x, out=x), 0, w - 1, out=x)
+    np.clip(np.rint(y, out=y), 0, h - 1, out=y)
+    y *= w
+    y += x
+    seen = np.take(frame1.reshape(-1), y.astype(np.intp))
+    bad = np.abs(seen.astype(np.int16) - a) > level
+    bad &= textured
     return textured, bad
+
+
+def unresolved_shares(
+    frame0: NDArray[np.uint8],
+    frame1: NDArray[np.uint8],
+    flow: Flow,
+    *,
+    step: int = 4,
+    level: float = 12.0,
+    cell: int = 64,
+    share: float = 0.5,
+    min_textured: int = 20,
+) -> tuple[float, float]:
+    """:func:`unresolved_fraction` and :func:`unresolved_cells` from one sampling.
+
+    The presets' large-motion check needs both on every pair (of a video too): one
+    pass over the samples costs half of the two calls.
+
+    Parameters
+    ----------
+    frame0, frame1 : ndarray of uint8, shape (H, W)
+    flow : ndarray of float32, shape (H, W, 2)
+        (dx, dy) in px; dy down.
+    step, level, cell, share, min_textured
+        As in :func:`unresolved_fraction` (px, gray levels) and
+        :func:`unresolved_cells` (px, fraction, samples).
+
+    Returns
+    -------
+    (float, float)
+        The fraction of textured samples left unexplained, and the fraction of cells
+        that fail; each in [0, 1].
+    """
+    textured, bad = _unexplained(frame0, frame1, flow, step, level)
+    n = int(np.count_nonzero(textured))
+    fraction = float(np.count_nonzero(bad)) / n if n else 0.0
+    k = max(1, cell // step)
+    rows, cols = bad.shape[0] // k, bad.shape[1] // k
+    if rows == 0 or cols == 0:
+        return fraction, 0.0
+    n_bad = bad[: rows * k, : cols * k].reshape(rows, k, cols, k).sum(axis=(1, 3))
+    n_tex = textured[: rows * k, : cols * k].reshape(rows, k, cols, k).sum(axis=(1, 3))
+    failed = (n_tex >= min_textured) & (n_bad > share * np.maximum(n_tex, 1))
+    return fraction, float(failed.mean())
 
 
 def unresolved_fraction(
@@ -391,12 +448,7 @@ def unresolved_cells(
     float
         In [0, 1]; 0 when the frame holds no whole cell.
     """
-    textured, bad = _unexplained(frame0, frame1, flow, step, level)
-    k = max(1, cell // step)
-    rows, cols = bad.shape[0] // k, bad.shape[1] // k
-    if rows == 0 or cols == 0:
-        return 0.0
-    n_bad = bad[: rows * k, : cols * k].reshape(rows, k, cols, k).sum(axis=(1, 3))
-    n_tex = textured[: rows * k, : cols * k].reshape(rows, k, cols, k).sum(axis=(1, 3))
-    failed = (n_tex >= min_textured) & (n_bad > share * np.maximum(n_tex, 1))
-    return float(failed.mean())
+    return unresolved_shares(
+        frame0, frame1, flow, step=step, level=level, cell=cell, share=share,
+        min_textured=min_textured,
+    )[1]  # fmt: skip

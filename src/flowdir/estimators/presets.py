@@ -128,10 +128,12 @@ def pipeline(
 def _large_motion(
     frame0: NDArray[np.uint8], frame1: NDArray[np.uint8], flow: Flow, cfg: Mapping[str, Any]
 ) -> bool:
-    if _large.unresolved_fraction(frame0, frame1, flow) > cfg["above"]:
+    # both shares from one sampling of the frames: this runs on every pair of a video
+    fraction, cells = _large.unresolved_shares(frame0, frame1, flow)
+    if fraction > cfg["above"]:
         return True
-    cells = cfg.get("cells_above")
-    return cells is not None and _large.unresolved_cells(frame0, frame1, flow) > cells
+    cells_above = cfg.get("cells_above")
+    return cells_above is not None and cells > cells_above
 
 
 def _large_stage(

@@ -65,9 +65,17 @@ def halved(solver: Solver, frame0: NDArray, frame1: NDArray) -> Flow:
     small = solver(pyr_down(frame0), pyr_down(frame1))
     sx, sy = w / small.shape[1], h / small.shape[0]
     if sx == sy == 2.0:
-        # ×2 is exact and bilinear weights are linear: scaling the half-size flow
-        # first gives the same bits for a quarter of the work
-        return cv2.resize(small * np.float32(2), (w, h), interpolation=cv2.INTER_LINEAR)
+        # ×2 is exact and bilinear weights are linear: the half-size flow is scaled
+        # first, a quarter of the work. Each component is resized straight into its
+        # plane of one (2, H, W) buffer, and the (H, W, 2) view of it is returned:
+        # FlowField's dx, dy are then those planes, not de-interleaved copies (on
+        # 584×388 frames 0.9 ms less per pair, one 1.8 MB buffer instead of three).
+        # The single-channel resize differs from the two-channel one by ≤ 2e-6 px.
+        half = small * np.float32(2)
+        out = np.empty((2, h, w), np.float32)
+        for c in range(2):
+            cv2.resize(half[..., c], (w, h), dst=out[c], interpolation=cv2.INTER_LINEAR)
+        return out.transpose(1, 2, 0)
     flow = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
     flow[..., 0] *= sx
     flow[..., 1] *= sy
