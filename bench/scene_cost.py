@@ -46,16 +46,20 @@ N = 6  # frames per clip: 5 pairs
 
 
 def load_old(rev: str):
-    """moving.py and field.py of ``rev`` as flowdir._old_field / flowdir._old_moving."""
+    """_cells.py, camera.py, field.py and moving.py of ``rev`` as private modules
+    (flowdir._old__cells, …), their relative imports pointed at each other: the old
+    evidence and camera decision whole, beside the working tree's."""
     mods = {}
-    for name in ("field", "moving"):
+    names = ("_cells", "camera", "field", "moving")
+    for name in names:
         src = subprocess.run(
             ["git", "-C", str(ROOT), "show", f"{rev}:src/flowdir/{name}.py"],
             check=True,
             capture_output=True,
             text=True,
         ).stdout
-        src = src.replace("from .field import", "from ._old_field import")
+        for dep in names:
+            src = src.replace(f"from .{dep} import", f"from ._old_{dep} import")
         full = f"flowdir._old_{name}"
         spec = importlib.util.spec_from_loader(full, loader=None)
         mod = importlib.util.module_from_spec(spec)
@@ -127,6 +131,7 @@ def main() -> None:
     ap.add_argument("--old", default="HEAD", help="git revision of the old moving/field")
     ap.add_argument("--runs", type=int, default=25)
     ap.add_argument("--no-real", action="store_true")
+    ap.add_argument("--method", default="fast", help="the flow (fast, dis-ultrafast, …)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     old_field, old_moving = load_old(args.old)
@@ -147,63 +152,69 @@ def main() -> None:
             if p.exists():
                 cases.append((f"real {name.split('-')[0]}@{start:g}s", real(p, start)))
 
-    cols = ["pair", "fast", "mask", "old", "new", "old×fast", "new×fast", "new/old", "kinds"]
-    print(f"(ms CPU per 640×480 pair, cv2 on 1 thread, median of {args.runs}; old = {args.old})")
+    cols = ["pair", "flow", "old", "new", "new/old", "kinds (new)", "identical"]
+    print(
+        f"(scene_motion, ms CPU per 640×480 pair, cv2 on 1 thread, median of {args.runs}; "
+        f"old = {args.old}; flow = the {args.method} flow itself)"
+    )
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
+    ratios = []
     for name, frames in cases:
-        flows = [estimate(a, b, method="fast", dt=0.04) for a, b in itertools.pairwise(frames)]
-        pairs = list(zip(frames, frames[1:], flows, strict=False))
-        a0, a1, f0 = pairs[0]
-        t_fast = med_ms(lambda: estimate(a0, a1, method="fast", dt=0.04), args.runs)  # noqa: B023
-        t_mask = med_ms(
-            lambda: new_moving.motion_mask(a0, a1, f0, camera="translation"),  # noqa: B023
-            args.runs,
-        )
+        flows = [estimate(a, b, method=args.method, dt=0.04) for a, b in itertools.pairwise(frames)]
+        a0, a1 = frames[0], frames[1]
+        t_flow = med_ms(lambda: estimate(a0, a1, method=args.method, dt=0.04), args.runs)  # noqa: B023
+        old_flows = [old_field.FlowField(f.dx, f.dy, f.dt, f.valid, method=f.method) for f in flows]
 
-        old_pairs = [
-            (a, b, old_field.FlowField(f.dx, f.dy, f.dt, f.valid, method=f.method))
-            for a, b, f in pairs
-        ]
+        def fresh(frames=frames):
+            # read-only copies, as the video sources hand on: each frame's reduction is
+            # made on its first pair and reused by the next (no cache carried over runs)
+            out = [f.copy() for f in frames]
+            for f in out:
+                f.flags.writeable = False
+            return out
 
-        def run_old(old_pairs=old_pairs):
-            for a, b, f in old_pairs:
-                sm = old_moving.scene_motion(a, b, f)
-                f.statistics(
-                    moving=sm.evidence.mask,
-                    moving_step=sm.evidence.step,
-                    camera=sm.camera,
-                    sample=2,
-                )
-
-        def run_new(pairs=pairs):
-            for a, b, f in pairs:
-                sm = new_moving.scene_motion(a, b, f)
-                f.statistics(
-                    moving=sm.evidence.mask,
-                    moving_step=sm.evidence.step,
-                    camera=sm.camera,
-                    sample=2,
-                )
+        def run(mod, fl, fr):
+            return [mod.scene_motion(a, b, f) for a, b, f in zip(fr, fr[1:], fl, strict=False)]
 
         to, tn = [], []
         for _ in range(args.runs):  # interleaved: the same load for both
+            fo, fn = fresh(), fresh()
             t0 = time.process_time()
-            run_old()
+            run(old_moving, old_flows, fo)
             to.append(time.process_time() - t0)
             t0 = time.process_time()
-            run_new()
+            run(new_moving, flows, fn)
             tn.append(time.process_time() - t0)
-        o = 1000 * statistics.median(to) / len(pairs)
-        n = 1000 * statistics.median(tn) / len(pairs)
-        ko = [old_moving.scene_motion(a, b, f).camera.kind for a, b, f in old_pairs]
-        kn = [new_moving.scene_motion(a, b, f).camera.kind for a, b, f in pairs]
-        kinds = ",".join(sorted(set(kn))) + ("" if ko == kn else f" (old {','.join(ko)})")
-        row = [name, t_fast, t_mask, o, n, o / t_fast, n / t_fast, n / o, kinds]
+        o = 1000 * statistics.median(to) / len(flows)
+        n = 1000 * statistics.median(tn) / len(flows)
+        ratios.append(n / o)
+        so, sn = run(old_moving, old_flows, fresh()), run(new_moving, flows, fresh())
+        kinds = ",".join(sorted({s.camera.kind for s in sn}))
+        same = []
+        for a, b in zip(so, sn, strict=True):
+            ea, eb = a.evidence, b.evidence
+            same.append(
+                a.camera.kind == b.camera.kind
+                and a.camera.ambiguous == b.camera.ambiguous
+                and np.array_equal(ea.mask, eb.mask)
+                and np.array_equal(ea.null_residual, eb.null_residual)
+                and ea.noise == eb.noise
+                and abs(a.camera.dx - b.camera.dx) < 1e-9
+            )
+        diff = ", ".join(
+            f"pair {k}: {a.camera.kind}/{b.camera.kind} "
+            f"{int(a.evidence.mask.sum())}/{int(b.evidence.mask.sum())} cells, "
+            f"noise {a.evidence.noise:.4f}/{b.evidence.noise:.4f}"
+            for k, (a, b, ok) in enumerate(zip(so, sn, same, strict=True))
+            if not ok
+        )
+        row = [name, t_flow, o, n, n / o, kinds, "yes" if all(same) else f"no ({diff})"]
         print(
             "| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row) + " |",
             flush=True,
         )
+    print(f"\nmedian new/old over the pair kinds: {statistics.median(ratios):.2f}")
 
 
 if __name__ == "__main__":

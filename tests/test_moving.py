@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 
 import av
+import cv2
 import numpy as np
 import pytest
 from _clips import write_clip
@@ -195,15 +196,61 @@ def test_bad_inputs_raise():
 
 
 def test_reduced_frames_are_reused_but_never_stale():
-    # a frame is the second of one pair and the first of the next: its pyrDown is
-    # cached by identity, and a buffer refilled in place is reduced again
-    from flowdir.moving import _down, _down_cached
+    # a frame is the second of one pair and the first of the next: a read-only frame
+    # (as the video sources hand on) is reduced once; a writeable one may change, so
+    # it is reduced afresh, never stale
+    from flowdir.moving import _down, _reduced
 
     rng = np.random.default_rng(5)
     buf = rng.integers(0, 255, (96, 128), dtype=np.uint8)
-    first = _down_cached(buf, 2)
-    assert _down_cached(buf, 2) is first
+    first = _reduced(buf, 2)
     buf[40:50, 60:70] = 255 - buf[40:50, 60:70]  # refilled in place
-    again = _down_cached(buf, 2)
-    assert again is not first
+    again = _reduced(buf, 2)
     np.testing.assert_array_equal(again, _down(buf, 2))
+    assert not np.array_equal(again, first)
+    buf.flags.writeable = False
+    kept = _reduced(buf, 2)
+    assert _reduced(buf, 2) is kept and not kept.flags.writeable
+    np.testing.assert_array_equal(kept, cv2.pyrDown(buf).astype(np.float32))
+
+
+def _dense_reference(f0, f1, fx, fy, null, gain, offset, window=5):
+    """The evidence as one full-grid pass computes it (the definition in the module
+    docstring), for a fixed camera or a translation null (cells): mask before growth."""
+    h, w = f0.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    tx, ty = null
+    warped = cv2.remap(f1, xx + fx, yy + fy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    ref = f0 * np.float32(gain) + np.float32(offset)
+    r_flow = cv2.blur(np.abs(warped - ref), (window, window))
+    ux, uy = fx - np.float32(tx), fy - np.float32(ty)
+    return r_flow, ux * ux + uy * uy
+
+
+def test_evidence_in_the_changed_box_equals_a_full_grid_pass():
+    # the flow's warp and residual are made only around the cells that changed: there
+    # they must be the full grid's values, and no cell outside that box may move
+    from flowdir.moving import _reduced
+
+    h, w = 120, 160
+    tex = texture((h, w), seed=7)
+    frames = []
+    for k in range(3):
+        img = tex.copy()
+        img[40:80, 30 + 3 * k : 70 + 3 * k] = texture((40, 40), seed=8)
+        frames.append(u8(img))
+    a, b = frames[0], frames[1]
+    flow = estimate(a, b, method="fast")
+    ev = motion_mask(a, b, flow, grow=0)
+    assert ev.mask.any()
+    f0, f1 = _reduced(a, 2), _reduced(b, 2)
+    fx = np.ascontiguousarray(flow.dx[::2, ::2]) / 2
+    fy = np.ascontiguousarray(flow.dy[::2, ::2]) / 2
+    r_flow, u2 = _dense_reference(f0, f1, fx, fy, (0.0, 0.0), ev.gain, ev.offset)
+    done = np.isfinite(ev.flow_residual)
+    assert done.any() and done[ev.mask].all()
+    np.testing.assert_allclose(ev.flow_residual[done], r_flow[done], atol=1e-4)
+    t = 2.0 * ev.noise
+    want = (ev.null_residual - r_flow > t) & (r_flow < 0.5 * ev.null_residual) & (u2 > 0.125**2)
+    assert np.count_nonzero(want != ev.mask) <= 2  # float ties at the thresholds at most
+    assert not (ev.null_residual[~done] > t).any()  # outside the box nothing changed

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import motion
-from ._cells import _base, _dot, _gram, _trimmed_sigma
+from ._cells import FlowGrid, _base, _dot, _trimmed_sigma
 
 __all__ = ["CAMERA_STILL_PX", "CameraMotion", "camera_components", "classify_camera"]
 
@@ -231,7 +231,7 @@ def _fit_camera(
 
 
 def _translation(
-    f0: NDArray[np.float32], f1: NDArray[np.float32], fx: NDArray, fy: NDArray
+    f0: NDArray[np.float32], f1: NDArray[np.float32], grid: FlowGrid
 ) -> tuple[np.float32, np.float32]:
     """The global translation (cells) frame0 → frame1: the median flow on textured cells,
     refined by two robust Gauss–Newton steps on the frames themselves.
@@ -250,8 +250,10 @@ def _translation(
     g2 = a * a + b * b
     q = int(0.75 * g2.size)
     strong = g2 >= np.partition(g2, q)[q]
-    tx = float(np.median(fx[inner].ravel()[strong]))
-    ty = float(np.median(fy[inner].ravel()[strong]))
+    h, w = f0.shape
+    fx, fy, _ = grid.window(2, h - 2, 2, w - 2, k)
+    tx = float(np.median(fx.ravel()[strong]))
+    ty = float(np.median(fy.ravel()[strong]))
     bx, by = _base(*f0.shape, 1)
     px, py = bx[inner], by[inner]
     for _ in range(2):
@@ -282,13 +284,16 @@ def _translation(
 def _sway(
     f0: NDArray[np.float32],
     f1: NDArray[np.float32],
-    fx: NDArray,
-    fy: NDArray,
-    keep: NDArray[np.bool_],
+    grid: FlowGrid,
+    still: float,
     k: int = 3,
-) -> NDArray[np.float64]:
-    """Affine motion (2 × 3, cells) frame0 → frame1 of the cells ``keep`` (the still
-    background), refined on the frames by robust Gauss–Newton from their median flow.
+) -> tuple[NDArray[np.float64], int]:
+    """Affine motion (2 × 3, cells) frame0 → frame1 of the still background, refined on
+    the frames by robust Gauss–Newton from its median flow, and how many cells it read.
+
+    The background is the textured cells (gradient ≥ 3 gray levels, valid flow) of
+    every ``k``-th cell whose flow is shorter than ``still`` cells per pair; only those
+    cells' gradients and flow are read.
 
     A camera that sways is not a pure translation: a slight roll or zoom moves the
     corners by a fraction of a pixel the other way, enough for a static high-contrast
@@ -297,35 +302,52 @@ def _sway(
     h, w = f0.shape
     m = np.zeros((2, 3))
     inner = (slice(2, h - 2, k), slice(2, w - 2, k))
-    sel = keep[inner]
-    a = ((f0[2:-2:k, 3:-1:k] - f0[2:-2:k, 1:-3:k]) * np.float32(0.5))[sel]
-    b = ((f0[3:-1:k, 2:-2:k] - f0[1:-3:k, 2:-2:k]) * np.float32(0.5))[sel]
-    if a.size < 24:
-        return m
-    m[0, 2] = float(np.median(fx[inner][sel]))
-    m[1, 2] = float(np.median(fy[inner][sel]))
-    bx, by = _base(h, w, 1)
-    px, py = bx[inner][sel], by[inner][sel]
+    a = (f0[2:-2:k, 3:-1:k] - f0[2:-2:k, 1:-3:k]) * np.float32(0.5)
+    b = (f0[3:-1:k, 2:-2:k] - f0[1:-3:k, 2:-2:k]) * np.float32(0.5)
+    fx, fy, valid = grid.window(2, h - 2, 2, w - 2, k)
+    sf = np.float32(still)
+    sel = (a * a + b * b >= np.float32(9.0)) & (fx * fx + fy * fy < sf * sf)
+    if valid is not None:
+        sel &= valid
+    ys, xs = np.nonzero(sel)
+    if ys.size < 24:
+        return m, int(ys.size)
+    a, b = a[ys, xs], b[ys, xs]
+    m[0, 2] = float(np.median(fx[ys, xs]))
+    m[1, 2] = float(np.median(fy[ys, xs]))
+    px = (xs * k + 2).astype(np.float32)
+    py = (ys * k + 2).astype(np.float32)
     cx, cy = (w - 1) / 2, (h - 1) / 2
     xc, yc = (px - cx) / w, (py - cy) / w  # centred, scaled: a well-conditioned system
-    ref = f0[inner][sel]
-    jac = np.stack([a, a * xc, a * yc, b, b * xc, b * yc], 1).astype(np.float64)
+    ref = f0[inner][ys, xs]
     p = np.array([m[0, 2], 0.0, 0.0, m[1, 2], 0.0, 0.0])  # about the centre, per width
+    px, py = px.reshape(1, -1), py.reshape(1, -1)
     for _ in range(3):
         ux = p[0] + p[1] * xc + p[2] * yc
         uy = p[3] + p[4] * xc + p[5] * yc
         wf = cv2.remap(
             f1,
-            (px + ux).astype(np.float32).reshape(1, -1),
-            (py + uy).astype(np.float32).reshape(1, -1),
+            (px + ux).astype(np.float32),
+            (py + uy).astype(np.float32),
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         ).ravel()
         r = wf - ref
         r -= np.float32(np.median(r))
         ok = np.abs(r) <= max(3.0 * _trimmed_sigma(r), 1.0)
-        hm, jr = _gram(jac[ok], r[ok].astype(np.float64))
-        if np.trace(hm) < 1.0 or np.linalg.cond(hm) > 1e8:
+        # the Jacobian's rows (6 × n, float32 products as before) of the inliers only;
+        # their Gram matrix accumulated in float64 by OpenCV (no BLAS)
+        ak, bk, xk, yk = a[ok], b[ok], xc[ok], yc[ok]
+        jac = np.empty((6, ak.size), np.float32)
+        jac[0], jac[3] = ak, bk
+        np.multiply(ak, xk, out=jac[1])
+        np.multiply(ak, yk, out=jac[2])
+        np.multiply(bk, xk, out=jac[4])
+        np.multiply(bk, yk, out=jac[5])
+        hm = cv2.mulTransposed(jac, False, dtype=cv2.CV_64F)
+        jr = np.einsum("ij,j->i", jac, r[ok], dtype=np.float64)
+        ev = np.linalg.eigvalsh(hm)  # symmetric: its condition number is λmax / λmin
+        if ev.sum() < 1.0 or ev[0] <= ev[-1] * 1e-8:
             break
         d = np.linalg.solve(hm, -jr)
         p += d
@@ -334,11 +356,17 @@ def _sway(
     # back to x' = A x + t in cells: u = p0 + p1 (x − cx)/w + p2 (y − cy)/w
     m[0] = [p[1] / w, p[2] / w, p[0] - (p[1] * cx + p[2] * cy) / w]
     m[1] = [p[4] / w, p[5] / w, p[3] - (p[4] * cx + p[5] * cy) / w]
-    return m
+    return m, int(ys.size)
 
 
 def _expansion(
-    fx: NDArray, fy: NDArray, cells: NDArray[np.bool_], k: int = 2
+    fx: NDArray,
+    fy: NDArray,
+    cells: NDArray[np.bool_],
+    k: int = 2,
+    *,
+    spacing: int = 1,
+    shape: tuple[int, int] | None = None,
 ) -> tuple[int, float] | None:
     """Whether the moving cells' flow radiates from one point in (or near) the frame:
     (+1 outward / −1 inward, the magnitude-weighted share of radial cells), or None.
@@ -350,13 +378,15 @@ def _expansion(
     flows (a pan, a car crossing the view) leave it undefined: None. A cell is
     radial when its flow is within 30° of the FOE → cell direction (or its
     opposite); the cells must lie around the FOE (4 of 8 octants: below a horizon will do).
+    Every ``k``-th of the given cells is read; they are ``spacing`` cells apart on the
+    evidence grid of ``shape`` (default: the arrays' own).
     """
-    h, w = fx.shape
+    h, w = fx.shape if shape is None else shape
     sel = cells[::k, ::k]
     if np.count_nonzero(sel) < 50:
         return None
     ys, xs = np.nonzero(sel)
-    xs, ys = (xs * k).astype(np.float64), (ys * k).astype(np.float64)
+    xs, ys = (xs * (k * spacing)).astype(np.float64), (ys * (k * spacing)).astype(np.float64)
     u, v = fx[::k, ::k][sel].astype(np.float64), fy[::k, ::k][sel].astype(np.float64)
     mag = np.hypot(u, v)
     nx, ny = -v / mag, u / mag
@@ -429,9 +459,7 @@ def _camera_from(
 def _decide(
     f0: NDArray[np.float32],
     f1: NDArray[np.float32],
-    fx: NDArray[np.float32],
-    fy: NDArray[np.float32],
-    valid: NDArray[np.bool_] | None,
+    grid: FlowGrid,
     camera: str | None,
     step: int,
     full: tuple[int, int],
@@ -444,20 +472,20 @@ def _decide(
 ) -> tuple[CameraMotion, Any, float]:
     """The per-pair camera decision of :func:`flowdir.moving.scene_motion`.
 
-    ``f0``, ``f1`` are the reduced frames and ``fx``, ``fy``, ``valid`` the flow on
-    the evidence grid (cells of ``step`` px; flow in cells per pair); ``full`` is the
-    frame's full-resolution shape (H, W). Returns the background's motion (full
+    ``f0``, ``f1`` are the reduced frames and ``grid`` the flow on the evidence grid
+    (cells of ``step`` px; flow in cells per pair); ``full`` is the frame's
+    full-resolution shape (H, W). The still share, the expansion test and the RANSAC
+    fit read every 2nd cell each way (every cell of a grid of ≤ 4000 cells), the sway
+    every 3rd: no full-grid pass. Returns the background's motion (full
     resolution px per pair, ``kind``, ``ambiguous``, ``background_share``), the null
     motion for the evidence (that CameraMotion, or a cheaper ``(dx, dy)`` translation
     in px per pair for a still camera's pure sway), and the still share of the
     textured cells.
     """
     h, w = f0.shape
-    gxx = np.zeros((h, w), np.float32)
-    gxx[:, 1:-1] = (f0[:, 2:] - f0[:, :-2]) * np.float32(0.5)
-    gyy = np.zeros((h, w), np.float32)
-    gyy[1:-1] = (f0[2:] - f0[:-2]) * np.float32(0.5)
-    textured = gxx * gxx + gyy * gyy >= np.float32(9.0)
+    kk = 2 if h * w > 4000 else 1
+    fx, fy, valid = grid.lattice(kk)
+    textured = _textured(f0, kk)
     if valid is not None:
         textured &= valid
     n_tex = int(np.count_nonzero(textured))
@@ -470,11 +498,10 @@ def _decide(
     fitted: CameraMotion | None = None
 
     def fit() -> CameraMotion | None:
-        kk = 2 if h * w > 4000 else 1
         return _fit_camera(
-            fx[::kk, ::kk] * step,
-            fy[::kk, ::kk] * step,
-            textured[::kk, ::kk],
+            fx * np.float32(step),
+            fy * np.float32(step),
+            textured,
             camera,  # type: ignore[arg-type]
             max(2.0 * still_flow, 1.0),
             reference,
@@ -486,7 +513,7 @@ def _decide(
 
     if camera is not None and n_tex >= 24 and share < 0.6:
         # 1. a camera moving along its axis: flow radiating from a focus in the frame
-        radial = _expansion(fx, fy, textured & ~near)
+        radial = _expansion(fx, fy, textured & ~near, 2 // kk, spacing=kk, shape=(h, w))
         if radial is not None and (share < hi or radial[1] >= 0.85):
             moving_cam = True
             kind = "forward" if radial[0] > 0 else "backward"
@@ -527,7 +554,7 @@ def _decide(
     else:
         # (every 3rd cell: sampling the sway sparser, every 4th, left 131 moving cells
         # on a still car-park pair)
-        m = _sway(f0, f1, fx, fy, near)
+        m, _ = _sway(f0, f1, grid, float(sf))
         cam = _camera_from(
             m, step, full, "still", ambiguous=bool(ambiguous), background_share=share
         )
@@ -547,3 +574,27 @@ def _decide(
             }
         )
     return cam, null, share
+
+
+def _textured(f0: NDArray[np.float32], k: int) -> NDArray[np.bool_]:
+    """Cells (k·i, k·j) of ``f0`` whose central-difference gradient is ≥ 3 gray levels
+    per cell (0 on the grid's border rows and columns, where it is not defined)."""
+    h, w = f0.shape
+    rows, cols = f0[::k], f0[:, ::k]
+    hl, wl = rows.shape[0], cols.shape[1]
+    gx = np.zeros((hl, wl), np.float32)
+    gy = np.zeros((hl, wl), np.float32)
+    j1 = (w - 2) // k + 1  # lattice columns 1 ≤ k·j ≤ w − 2 (j from 1: k·j ≥ 1)
+    i1 = (h - 2) // k + 1
+    if j1 > 1:
+        np.subtract(rows[:, k + 1 : (j1 - 1) * k + 2 : k], rows[:, k - 1 : (j1 - 1) * k : k],
+                    out=gx[:, 1:j1])  # fmt: skip
+    if i1 > 1:
+        np.subtract(cols[k + 1 : (i1 - 1) * k + 2 : k], cols[k - 1 : (i1 - 1) * k : k],
+                    out=gy[1:i1])  # fmt: skip
+    gx *= np.float32(0.5)
+    gy *= np.float32(0.5)
+    gx *= gx
+    gy *= gy
+    gx += gy
+    return gx >= np.float32(9.0)

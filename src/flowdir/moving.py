@@ -36,7 +36,8 @@ from :mod:`flowdir._cells`.
 from __future__ import annotations
 
 import threading
-from collections import deque
+import weakref
+from collections import OrderedDict, deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,8 +46,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import motion as _motion
-from ._cells import MIN_NOISE, _base, _trimmed_sigma
+from ._cells import MIN_NOISE, FlowGrid, _base, _trimmed_sigma, _trimmed_sigma_of
 from .camera import CameraMotion, _decide, _translation
+from .estimators._frames import pyr_down
 from .field import FlowField
 from .motion import FlowdirError
 
@@ -121,52 +123,62 @@ def _down(img: NDArray, step: int) -> NDArray[np.float32]:
     return img.astype(np.float32, copy=False)
 
 
-_REDUCED: dict[tuple[int, int, tuple[int, ...]], tuple[NDArray, NDArray, NDArray]] = {}
+_REDUCED: OrderedDict[tuple[int, int], tuple[weakref.ref, NDArray[np.float32]]] = OrderedDict()
 _REDUCED_LOCK = threading.Lock()
 _REDUCED_SIZE = 6
 
 
-def _down_cached(img: NDArray, step: int) -> NDArray[np.float32]:
-    """:func:`_down` of a uint8 frame, reused across pairs: a video frame is the second
-    frame of pair k and the first of pair k + 1. Keyed by the array's identity, step
-    and shape; the entry keeps the array (its id cannot be reused while cached) and a
-    copy of its pixels, so a buffer refilled in place is recomputed, never stale."""
-    if img.dtype != np.uint8 or step == 1 or not img.flags.c_contiguous:
+def _reduced(img: NDArray, step: int) -> NDArray[np.float32]:
+    """:func:`_down` of a frame, once per read-only uint8 frame.
+
+    A video frame is the second frame of pair k and the first of pair k + 1, and the
+    video sources hand it on read-only: its half-resolution copy is the estimators'
+    (:func:`flowdir.estimators._frames.pyr_down`, which ``fast`` has already made for
+    its DIS), and its float32 copy is kept here for the next pair (the last
+    :data:`_REDUCED_SIZE`, held by a weak reference to the frame, so an id reused by a
+    new array never matches). A writeable array may change: reduced afresh.
+    """
+    if img.dtype != np.uint8 or step == 1 or img.flags.writeable:
         return _down(img, step)
-    key = (id(img), step, img.shape)
+    key = (id(img), step)
     with _REDUCED_LOCK:
         hit = _REDUCED.get(key)
-    if hit is not None and hit[0] is img and cv2.norm(img, hit[1], cv2.NORM_INF) == 0:
-        return hit[2]
-    out = _down(img, step)
+        if hit is not None and hit[0]() is img:
+            return hit[1]
+    small = pyr_down(img)
+    out = _down(small, step // 2)
     out.flags.writeable = False
     with _REDUCED_LOCK:
-        _REDUCED[key] = (img, img.copy(), out)
+        _REDUCED[key] = (weakref.ref(img), out)
         while len(_REDUCED) > _REDUCED_SIZE:
-            del _REDUCED[next(iter(_REDUCED))]
+            _REDUCED.popitem(last=False)
     return out
 
 
-def _fit_gain(f0: NDArray[np.float32], f1: NDArray[np.float32]) -> tuple[float, float]:
-    """Robust least squares f1 ≈ g·f0 + o on a subsample (two passes, outliers out)."""
-    x = f0[::5, ::5].ravel()
-    y = f1[::5, ::5].ravel()
-    keep = np.ones(x.size, bool)
+def _fit_gain(x: NDArray[np.float32], y: NDArray[np.float32]) -> tuple[float, float]:
+    """Robust least squares y ≈ g·x + o of two samples (1-D; two passes, outliers out)."""
+    keep = None
     g, o = 1.0, 0.0
     for _ in range(2):
-        xs, ys = x[keep], y[keep]
+        xs, ys = (x, y) if keep is None else (x[keep], y[keep])
         if xs.size < 16:
             break
         vx = xs.var()
         if vx < 1.0:  # a flat frame: only the offset is defined
             g, o = 1.0, float(np.median(ys - xs))
         else:
-            g = float(((xs - xs.mean()) * (ys - ys.mean())).mean() / vx)
+            mx = xs.mean()
+            g = float(((xs - mx) * (ys - ys.mean())).mean() / vx)
             g = min(max(g, 0.5), 2.0)
-            o = float(ys.mean() - g * xs.mean())
+            o = float(ys.mean() - g * mx)
         r = np.abs(y - (g * x + o))
         keep = r <= max(4.0 * float(r.mean()), 2.0)
     return g, o
+
+
+def _gain_sample(f: NDArray) -> NDArray[np.float32]:
+    """The cells :func:`_fit_gain` reads: every 5th each way."""
+    return np.ascontiguousarray(f[::5, ::5], np.float32).ravel()
 
 
 def frame_noise(frame0: Any, frame1: Any, *, step: int = 2) -> float:
@@ -207,8 +219,8 @@ def frame_noise(frame0: Any, frame1: Any, *, step: int = 2) -> float:
     f1 = _down(_gray("frame1", frame1), step)
     if f0.shape != f1.shape:
         raise FlowdirError(f"frames differ in size: {f0.shape} vs {f1.shape}")
-    g, o = _fit_gain(f0, f1)
-    return max(_trimmed_sigma(f1 - (g * f0 + o)), MIN_NOISE)
+    g, o = _fit_gain(_gain_sample(f0), _gain_sample(f1))
+    return max(_trimmed_sigma(f1 - (np.float32(g) * f0 + np.float32(o))), MIN_NOISE)
 
 
 def _check_step(step: int) -> int:
@@ -224,27 +236,13 @@ def _check_window(window: int) -> None:
 
 def _on_grid(
     frame0: Any, frame1: Any, flow: FlowField | NDArray, step: int, down: Any
-) -> tuple[
-    tuple[int, int],
-    NDArray[np.float32],
-    NDArray[np.float32],
-    NDArray[np.float32],
-    NDArray[np.float32],
-    NDArray[np.bool_] | None,
-]:
+) -> tuple[tuple[int, int], NDArray[np.float32], NDArray[np.float32], FlowGrid]:
     """The frames in gray (same size required) brought ``down`` to the evidence grid of
-    ``step``, and the flow on that grid: (full-size shape, f0, f1, fx, fy, valid)."""
+    ``step``, and the flow read on that grid: (full-size shape, f0, f1, grid)."""
     g0, g1 = _gray("frame0", frame0), _gray("frame1", frame1)
     if g0.shape != g1.shape:
         raise FlowdirError(f"frames differ in size: {g0.shape} vs {g1.shape}")
     f0, f1 = down(g0, step), down(g1, step)
-    fx, fy, valid = _flow_grid(flow, f0.shape, step)
-    return g0.shape, f0, f1, fx, fy, valid
-
-
-def _flow_grid(
-    flow: FlowField | NDArray, shape: tuple[int, int], step: int
-) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.bool_] | None]:
     if isinstance(flow, FlowField):
         dx, dy, valid = flow.dx, flow.dy, flow.valid
     else:
@@ -252,21 +250,11 @@ def _flow_grid(
         if arr.ndim != 3 or arr.shape[2] != 2:
             raise FlowdirError(f"flow must be a FlowField or (H, W, 2); got {arr.shape}")
         dx, dy, valid = arr[..., 0], arr[..., 1], None
-    h, w = shape
-    sl = (slice(0, h * step, step), slice(0, w * step, step))
-    if step > 1 and np.shape(dx) == (h * step, w * step):
-        # every step-th pixel: INTER_NEAREST at an integer ratio reads pixel step·j
-        # exactly, 5× faster than numpy's strided copy
-        gx = cv2.resize(np.asarray(dx, np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
-        gy = cv2.resize(np.asarray(dy, np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
-        gx *= np.float32(1 / step)  # 1/2, 1/4: exact, as the division
-        gy *= np.float32(1 / step)
-    else:
-        gx = np.ascontiguousarray(dx[sl], np.float32) / step
-        gy = np.ascontiguousarray(dy[sl], np.float32) / step
-    if gx.shape != (h, w):
-        raise FlowdirError(f"flow of shape {np.shape(dx)} does not fit the frames")
-    return gx, gy, None if valid is None else np.asarray(valid)[sl]
+    try:
+        grid = FlowGrid(dx, dy, valid, f0.shape, step)
+    except ValueError as exc:
+        raise FlowdirError(str(exc)) from None
+    return g0.shape, f0, f1, grid
 
 
 def motion_mask(
@@ -357,14 +345,11 @@ def motion_mask(
     """
     step = _check_step(step)
     _check_window(window)
-    _, f0, f1, fx, fy, valid = _on_grid(frame0, frame1, flow, step, _down)
-
+    _, f0, f1, grid = _on_grid(frame0, frame1, flow, step, _down)
     return _evidence(
         f0,
         f1,
-        fx,
-        fy,
-        valid,
+        grid,
         camera,
         step=step,
         noise=noise,
@@ -379,9 +364,7 @@ def motion_mask(
 def _evidence(
     f0: NDArray[np.float32],
     f1: NDArray[np.float32],
-    fx: NDArray[np.float32],
-    fy: NDArray[np.float32],
-    valid: NDArray[np.bool_] | None,
+    grid: FlowGrid,
     camera: Any,
     *,
     step: int,
@@ -392,64 +375,90 @@ def _evidence(
     min_flow: float,
     grow: int,
 ) -> MotionEvidence:
-    """:func:`motion_mask` on frames and flow already on the evidence grid."""
+    """:func:`motion_mask` on frames and flow already on the evidence grid.
+
+    The null hypothesis warps frame 1 by an affine map (``cv2.warpAffine``: a quarter
+    of a remap's time, no coordinate maps); the brightness map is chosen on the
+    sampled cells that :func:`_fit_gain` and :func:`_trimmed_sigma` read (the same
+    values a dense pass would give them), so only the chosen map's residuals are
+    made at full grid size.
+    """
     h, w = f0.shape
-    if camera is None:
-        cx = cy = None
-    elif isinstance(camera, CameraMotion):
-        cx, cy = camera.flow((h, w), step)
-        cx, cy = cx / np.float32(step), cy / np.float32(step)
-    elif isinstance(camera, str):
-        if camera != "translation":
-            raise FlowdirError(
-                f"camera must be a CameraMotion, (dx, dy), 'translation' or None; got {camera!r}"
-            )
-        cx, cy = _translation(f0, f1, fx, fy)
-    else:
-        tx, ty = camera
-        cx, cy = np.float32(tx / step), np.float32(ty / step)
-
+    cx, cy = _null_motion(camera, f0, f1, grid, step)
     bx, by = _base(h, w, 1)
+    # (cv2.remap by the null's displacement, as the flow's warp: cv2.warpAffine would
+    # take a quarter of the time, but it rounds the sample positions differently, and
+    # the null residual is what the object cells and the noise σ are read from)
+    null = (
+        f1
+        if cx is None
+        else cv2.remap(f1, bx + cx, by + cy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    )
 
-    def warp(ux: Any, uy: Any) -> NDArray[np.float32]:
-        return cv2.remap(f1, bx + ux, by + uy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    def warp(y0: int, y1: int, x0: int, x1: int, k: int = 1) -> tuple[NDArray, NDArray, Any]:
+        """frame 1 warped back by the flow on cells [y0, y1) × [x0, x1), every k-th."""
+        fx, fy, v = grid.window(y0, y1, x0, x1, k)
+        sl = (slice(y0, y1, k), slice(x0, x1, k))
+        mx, my = bx[sl] + fx, by[sl] + fy
+        return cv2.remap(f1, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), (fx, fy), v
 
-    warped = warp(fx, fy)
-    null = f1 if cx is None else warp(cx, cy)
     # The brightness map from whichever hypothesis aligns the frames better: fitted to
     # the flow's warp alone, a junk flow would make a still pair's map (and so every
     # residual) wrong; fitted to the null alone, a pan would.
     # A null residual already at the noise floor (the common still pair) settles it.
+    # Both are judged on the cells _fit_gain (every 5th) and _trimmed_sigma (every
+    # 4th) read, warped there alone: the values a full-grid warp has at those cells.
+    x5 = _gain_sample(f0)
+    f0s, nulls = f0[::4, ::4], null[::4, ::4]
+    warps = None
     best = None
-    for align in (null, warped):
-        g_, o_ = _fit_gain(f0, align)
-        ref_ = f0 * np.float32(g_) + np.float32(o_)
-        dn, df = null - ref_, warped - ref_
-        sn = _trimmed_sigma(dn)
-        s_ = sn if sn <= MIN_NOISE else min(sn, _trimmed_sigma(df))
+    for hyp in (0, 1):
+        align5 = _gain_sample(null) if hyp == 0 else warp(0, h, 0, w, 5)[0].ravel()
+        g_, o_ = _fit_gain(x5, align5)
+        ref_ = f0s * np.float32(g_) + np.float32(o_)
+        sn = _trimmed_sigma_of(nulls - ref_)
+        if sn <= MIN_NOISE:
+            s_ = sn
+        else:
+            if warps is None:
+                warps = warp(0, h, 0, w, 4)[0]
+            s_ = min(sn, _trimmed_sigma_of(warps - ref_))
         if best is None or s_ < best[0]:
-            best = (s_, g_, o_, dn, df)
+            best = (s_, g_, o_)
         if s_ <= MIN_NOISE:
             break
-    est, gain, offset, d_null, d_flow = best
+    est, gain, offset = best
     if noise is None:
         noise = est
     sigma = max(float(noise), MIN_NOISE)
 
+    ref = f0 * np.float32(gain)
+    ref += np.float32(offset)
     box = (window, window)
-    r_null = cv2.blur(np.abs(d_null), box)
-    r_flow = cv2.blur(np.abs(d_flow), box)
+    r_null = cv2.blur(cv2.absdiff(null, ref), box)
     t = np.float32(threshold * sigma)
-    ux = fx if cx is None else fx - cx
-    uy = fy if cy is None else fy - cy
-    mf = np.float32(min_flow / step)
-    mask = (
-        (r_null - r_flow > t)
-        & (r_flow < np.float32(explained) * r_null)
-        & (ux * ux + uy * uy > mf * mf)
-    )
+    # A cell moves only where the null residual exceeds t (the first test, r_flow ≥ 0):
+    # the flow's warp and residual are made in the box of those cells alone (a still
+    # pair has none), plus the blur's reach so that they are the full grid's values.
+    changed = r_null > t
+    mask = np.zeros((h, w), bool)
+    r_flow = np.full((h, w), np.nan, np.float32)
+    x, y, bw, bh = cv2.boundingRect(changed.view(np.uint8))
+    if bw and bh:
+        rr = window // 2
+        y0, y1, x0, x1 = max(y - rr, 0), min(y + bh + rr, h), max(x - rr, 0), min(x + bw + rr, w)
+        wf, (fx, fy), _ = warp(y0, y1, x0, x1)
+        rf = cv2.blur(cv2.absdiff(wf, ref[y0:y1, x0:x1]), box)
+        inner = (slice(y - y0, y - y0 + bh), slice(x - x0, x - x0 + bw))
+        rf, fx, fy = rf[inner], fx[inner], fy[inner]
+        sl = (slice(y, y + bh), slice(x, x + bw))
+        r_flow[sl] = rf
+        rn = r_null[sl]
+        ux = fx if cx is None else fx - (cx[sl] if np.ndim(cx) else cx)
+        uy = fy if cy is None else fy - (cy[sl] if np.ndim(cy) else cy)
+        mf = np.float32(min_flow / step)
+        mask[sl] = (rn - rf > t) & (rf < np.float32(explained) * rn) & (ux * ux + uy * uy > mf * mf)
     if grow > 0 and mask.any():
-        changed = r_null > t
         kernel = np.ones((3, 3), np.uint8)
         # Seeds of a single row or column of cells (sway along a static edge, a
         # re-coded block's rim) are opened away first: growth would spread them
@@ -458,6 +467,7 @@ def _evidence(
         for _ in range(grow):
             m8 = cv2.dilate(m8, kernel) & changed.view(np.uint8)
         mask = m8.astype(bool)
+    valid = grid.valid
     if valid is not None:
         mask &= valid
         n = max(int(valid.sum()), 1)
@@ -475,6 +485,27 @@ def _evidence(
         null_residual=r_null,
         flow_residual=r_flow,
     )
+
+
+def _null_motion(
+    camera: Any, f0: NDArray, f1: NDArray, grid: FlowGrid, step: int
+) -> tuple[Any, Any]:
+    """The null motion's displacement on the evidence grid (cells per pair): scalars
+    for a translation, per-cell arrays for a camera model, (None, None) for none."""
+    h, w = f0.shape
+    if camera is None:
+        return None, None
+    if isinstance(camera, CameraMotion):
+        cx, cy = camera.flow((h, w), step)
+        return cx / np.float32(step), cy / np.float32(step)
+    if isinstance(camera, str):
+        if camera != "translation":
+            raise FlowdirError(
+                f"camera must be a CameraMotion, (dx, dy), 'translation' or None; got {camera!r}"
+            )
+        return _translation(f0, f1, grid)
+    tx, ty = camera
+    return np.float32(tx / step), np.float32(ty / step)
 
 
 class Persistence:
@@ -676,15 +707,13 @@ def scene_motion(
     step = _check_step(step)
     if camera is not None:
         camera = _motion._choice("camera", camera, ("affine", "homography"))
-    full, f0, f1, fx, fy, valid = _on_grid(frame0, frame1, flow, step, _down_cached)
+    full, f0, f1, grid = _on_grid(frame0, frame1, flow, step, _reduced)
     dt = flow.dt if isinstance(flow, FlowField) else None
 
     cam, null, share = _decide(
         f0,
         f1,
-        fx,
-        fy,
-        valid,
+        grid,
         camera,
         step,
         full,
@@ -700,5 +729,5 @@ def scene_motion(
         raise FlowdirError(f"scene_motion: unknown option(s) {', '.join(sorted(unknown))}")
     opts.update(mask_options)
     _check_window(opts["window"])
-    ev = _evidence(f0, f1, fx, fy, valid, null, step=step, noise=noise, **opts)
+    ev = _evidence(f0, f1, grid, null, step=step, noise=noise, **opts)
     return SceneMotion(evidence=ev, camera=cam if camera is not None else None, still_share=share)
