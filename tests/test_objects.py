@@ -338,3 +338,41 @@ def test_a_body_keeps_its_detection_rather_than_match_more_pairs():
     body, speck = _det(360, 0, 180, 340, 0.0, -60.0), _det(396, 330, 24, 12, 0.0, -15.0)
     live = tr.update([body, speck], t=1.0)
     assert [(t.id, t.last.area) for t in live] == [(1, body.area)]
+
+
+class _Body:
+    """A stand-in track: id, centroid ``position``, ``box`` (x, y, w, h) and a
+    ``history`` starting where it was first seen, moving (vx, vy) px/s."""
+
+    def __init__(self, tid, x, y, w, h, vx, vy):
+        self.id, self.w, self.h = tid, w, h
+        self.history = [{"x": x, "y": y, "vx": vx, "vy": vy}]
+        self.move(x, y)
+
+    def move(self, x, y):
+        self.position = (x, y)
+        self.box = (x - self.w / 2, y - self.h / 2, self.w, self.h)
+
+
+def test_a_fragment_inside_a_body_that_crossed_counts_nothing():
+    """A walker (160×320 box) and the track of their feet (60×30, at the box's bottom)
+    both cross line A up the screen: one body, one crossing (one-by-one, issue 12)."""
+    c = LineCounter([CountingLine("A", 0, 300, 560, 300)])
+    body = _Body(1, 300, 380, 160, 320, 0, -60)
+    feet = _Body(2, 300, 520, 60, 30, 0, -60)
+    for k in range(40):
+        body.move(300, 380 - 6 * k)
+        feet.move(300, 520 - 6 * k)
+        c.update([body, feet], t=k * 0.1)
+    assert c.counts("A") == (1, 0)
+    assert [x.track_id for x in c.crossings] == [1]
+
+
+def test_two_walkers_side_by_side_count_two():
+    c = LineCounter([CountingLine("A", 0, 300, 560, 300)])
+    left, right = _Body(1, 200, 380, 80, 200, 0, -60), _Body(2, 290, 380, 80, 200, 0, -60)
+    for k in range(30):
+        left.move(200, 380 - 6 * k)
+        right.move(290 + 2, 380 - 6 * k)  # their boxes touch, never overlap much
+        c.update([left, right], t=k * 0.1)
+    assert c.counts("A") == (2, 0)

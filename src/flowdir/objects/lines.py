@@ -13,7 +13,12 @@ forth at the line counts nothing extra. A crossing counts only when it goes the
 way the track travels over its life (its displacement since it was first seen and
 the mean of its flow velocities both point across the line that way): a limb that
 swings back, or a centroid that jumps back when a box grows, counts nothing.
-Tracks merged as fragments of one body (:meth:`LineCounter.alias`) count once.
+Tracks merged as fragments of one body (:meth:`LineCounter.alias`) count once, and
+so do tracks that are one body where they cross: a track whose box, when its path
+meets the segment or when its crossing would count, mostly covers or lies mostly
+inside the box of another track matched in the same pair does not count a heading
+that the other has counted (a walker's legs and body, a car's front and its whole,
+each a track for a while).
 :meth:`CountingLine.flux` measures, with no objects at all, the moving area that
 crosses each way per second (px²/s): for crowds too dense to split.
 """
@@ -208,6 +213,18 @@ class _Side:
     cross_time: float | None = None
     last: tuple[float, float] | None = None
     last_t: float = 0.0
+    # root ids of the tracks one body with this one when its path met the segment
+    bodies: frozenset[int] = frozenset()
+
+
+def _one_box(a: Any, b: Any) -> bool:
+    """Whether boxes ``a`` and ``b`` (x, y, w, h) are one body's: at least half of the
+    smaller lies inside the larger."""
+    iw = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0])
+    ih = min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1])
+    if iw <= 0 or ih <= 0:
+        return False
+    return iw * ih >= 0.5 * min(a[2] * a[3], b[2] * b[3])
 
 
 class LineCounter:
@@ -274,7 +291,9 @@ class LineCounter:
             travelled far enough); a crossing waits on the far side until it may.
         """
         new: list[Crossing] = []
-        for item in positions:
+        items = list(positions)
+        boxes = [(item.id, item.box) for item in items if hasattr(item, "box")]
+        for item in items:
             tid, pos = (item.id, item.position) if hasattr(item, "position") else item
             pos = (float(pos[0]), float(pos[1]))
             travel = _travel(item, pos)
@@ -286,6 +305,7 @@ class LineCounter:
                     frac = ln.intersect(st.last, pos)
                     if frac is not None and st.cross_time is None:
                         st.cross_time = st.last_t + frac * (t - st.last_t)
+                        st.bodies = self._bodies(item, tid, boxes)
                 if s != 0.0 and st.settled == 0.0:
                     st.settled = s
                 elif s != 0.0 and s != st.settled:
@@ -302,7 +322,12 @@ class LineCounter:
                         ):
                             pass  # on the far side, not (yet) going that way: wait
                         elif st.pending >= self.settle:
-                            if heading not in counted:
+                            if heading not in counted and any(
+                                heading in self._counted.get((ln.name, self.root(b)), ())
+                                for b in st.bodies | self._bodies(item, tid, boxes)
+                            ):
+                                counted.add(heading)  # the body it is part of counted it
+                            elif heading not in counted:
                                 counted.add(heading)
                                 c = Crossing(
                                     ln.name,
@@ -314,10 +339,19 @@ class LineCounter:
                                 self.crossings.append(c)
                                 new.append(c)
                             st.settled, st.pending, st.cross_time = s, 0, None
+                            st.bodies = frozenset()
                 elif s == st.settled:
-                    st.pending, st.cross_time = 0, None
+                    st.pending, st.cross_time, st.bodies = 0, None, frozenset()
                 st.last, st.last_t = pos, t
         return new
+
+    def _bodies(self, item: Any, tid: int, boxes: list[tuple[int, Any]]) -> frozenset[int]:
+        """Root ids of the other tracks of this pair whose box is one body with
+        ``item``'s (:func:`_one_box`); none for an item without a box."""
+        box = getattr(item, "box", None)
+        if box is None:
+            return frozenset()
+        return frozenset(self.root(i) for i, b in boxes if i != tid and _one_box(box, b))
 
     def root(self, tid: int) -> int:
         """The track a (possibly merged) track id now belongs to."""
