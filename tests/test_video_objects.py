@@ -124,7 +124,13 @@ def test_line_outside_the_frame_is_refused_before_the_work(clips):
         18,
         23,
         pytest.param(
-            35, marks=pytest.mark.xfail(reason="CRF 35: per-row speed of object 4 ~9 % off")
+            35,
+            marks=pytest.mark.xfail(
+                reason="CRF 35: object 3's median direction error 2.09° (> 2°), object 4's "
+                "speed 6.6 %: one pair's displacement of the decoded objects is off by "
+                "~0.2 px (segment(before=...) gives 1.3°, 5.1 %; the pipeline does not "
+                "pass the frame before yet)"
+            ),
         ),
     ],
 )
@@ -172,7 +178,10 @@ def test_objects_rows_directions_speeds_counts(tmp_path, clips, crf):
     assert crossed == {"V", "H"}
 
 
-@pytest.mark.xfail(reason="--scale 0.5: object 3's per-row speed ~17 % low (half-size frames)")
+@pytest.mark.xfail(
+    reason="--scale 0.5: no object rows: the half-size objects (18-25 px) are smaller than "
+    "the flow's patches and the still gate calls all 47 pairs still (segment runs once)"
+)
 def test_scale_keeps_source_pixels(tmp_path, clips):
     o = tmp_path / "o.csv"
     res = _video([str(clips[23]), "--scale", "0.5", "--objects", str(o), "--json",
@@ -306,3 +315,48 @@ def test_per_object_alert_ends_with_its_track(tmp_path):
             assert float(x["end"]) == pytest.approx(tr["t_end"])
     closed = [x for x in evs if x["end"] != ""]
     assert closed and float(closed[0]["end"]) < end - 0.5  # the left-goer's, mid-clip
+
+
+# --- segmentation on closed-form flows and rendered frames -----------------------------
+
+
+def test_split_does_not_depend_on_opencvs_rng():
+    """A vortex (every direction at once) is split the same way whatever the state of
+    OpenCV's per-thread RNG (k-means++ seeds from it; pool threads differ)."""
+    import cv2
+
+    from flowdir.field import FlowField
+    from flowdir.objects import segment
+
+    ys, xs = np.mgrid[0:96, 0:96].astype(np.float32) - 47.5
+    disc = np.hypot(xs, ys) < 40
+    flow = FlowField(np.where(disc, -ys / 10, 0), np.where(disc, xs / 10, 0), dt=0.04)
+    seen = set()
+    for seed in range(6):
+        cv2.setRNGSeed(seed)
+        seen.add(tuple((o.box, round(o.direction, 6)) for o in segment(flow, mask=disc)))
+    assert len(seen) == 1 and len(next(iter(seen))) >= 2
+
+
+def test_frame_before_gives_the_displacement_over_two_intervals():
+    """A textured square at x = 100, 103.6, 106 px in three frames (the middle one put
+    0.6 px ahead, as strong compression jitters a decoded object): the pair says 2.4
+    px, the two intervals 3 px per frame (75 px/s at 25 fps)."""
+    from flowdir.field import FlowField
+    from flowdir.objects import segment
+    from flowdir.objects.synthetic import SceneObject
+
+    def frame(x):
+        obj = SceneObject(1, "rect", 40, 40, x, 80, 0.0, 0.0, 7, 150.0)
+        return ObjectScene((160, 220), 1, 25.0, (obj,)).frame(0).round().astype(np.uint8)
+
+    before, f0, f1 = frame(100.0), frame(103.6), frame(106.0)
+    mask = np.zeros((160, 220), bool)
+    mask[60:100, 84:124] = True  # the square at frame 0 (and where it goes)
+    dx = np.where(mask, 2.4, 0.0).astype(np.float32)
+    flow = FlowField(dx, np.zeros_like(dx), dt=0.04)
+    (pair,) = segment(flow, mask=mask, frames=(f0, f1))
+    (two,) = segment(flow, mask=mask, frames=(f0, f1), before=(before, 0.04))
+    assert pair.speed == pytest.approx(60.0, rel=0.03)
+    assert two.speed == pytest.approx(75.0, rel=0.015)
+    assert abs(float(angle_difference(two.direction, 0.0))) < 0.5
