@@ -230,7 +230,13 @@ def dis(
             f"dis: initial flow must have shape {(*frame0.shape[:2], 2)}; got {np.shape(initial)}"
         )
     # DIS writes its result into the array it reads the estimate from: give it a copy.
-    guess = np.array(initial, dtype=np.float32, order="C", copy=True)
+    init = np.asarray(initial, dtype=np.float32)
+    if init.flags.c_contiguous:
+        guess = init.copy()
+    else:
+        # e.g. refine.halved's view of a (2, H, W) buffer: cv2.merge interleaves the two
+        # planes in one pass (numpy's transposing copy took 4× as long at 640×480)
+        guess = cv2.merge((np.ascontiguousarray(init[..., 0]), np.ascontiguousarray(init[..., 1])))
     return _flow(call_opencv("dis", lambda: obj.calc(frame0, frame1, guess)))
 
 

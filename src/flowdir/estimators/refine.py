@@ -59,6 +59,13 @@ def halved(solver: Solver, frame0: NDArray, frame1: NDArray) -> Flow:
     pixel): the low-pass a plain decimation lacks, without which fine texture aliases
     into false matches. The flow is resized bilinearly and its vectors scaled to px of
     the full frames.
+
+    Returns
+    -------
+    ndarray of float32, shape (H, W, 2)
+        (dx, dy) in px of the full frames. For an exact halving it is the (H, W, 2) view
+        of a (2, H, W) buffer (each component contiguous), and the solver's own array
+        (when it owns its data) has been scaled in place: solvers return a new array.
     """
     h, w = frame0.shape[:2]
     # a read-only video frame's copy is made once for the two pairs it belongs to
@@ -71,7 +78,9 @@ def halved(solver: Solver, frame0: NDArray, frame1: NDArray) -> Flow:
         # FlowField's dx, dy are then those planes, not de-interleaved copies (on
         # 584×388 frames 0.9 ms less per pair, one 1.8 MB buffer instead of three).
         # The single-channel resize differs from the two-channel one by ≤ 2e-6 px.
-        half = small * np.float32(2)
+        # in place when the solver's array owns its data (DIS returns a new one per call)
+        half = small if small.flags.owndata and small.flags.writeable else small.copy()
+        half *= np.float32(2)
         out = np.empty((2, h, w), np.float32)
         for c in range(2):
             cv2.resize(half[..., c], (w, h), dst=out[c], interpolation=cv2.INTER_LINEAR)
