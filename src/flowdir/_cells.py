@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 
 import cv2
 import numpy as np
@@ -27,6 +28,22 @@ _TRIM_Q = 1.6448536269514722
 _TRIM_FACTOR = math.sqrt(
     1 - 2 * _TRIM_Q * math.exp(-(_TRIM_Q**2) / 2) / math.sqrt(2 * math.pi) / _TRIM
 )
+
+
+_local = threading.local()
+
+
+def _scratch(i: int, shape: tuple[int, ...], dtype: type = np.float32) -> NDArray:
+    """Scratch array number ``i`` of ``shape``, this thread's own, reused across calls:
+    a fresh 300 kB temporary costs its page faults on every pair (often more than the
+    arithmetic). Never handed to a caller, never kept across a call."""
+    bufs = _local.__dict__.setdefault("bufs", {})
+    key = (i, np.dtype(dtype).char)
+    n = math.prod(shape)
+    b = bufs.get(key)
+    if b is None or b.size < n:
+        b = bufs[key] = np.empty(n, dtype)
+    return b[:n].reshape(shape)
 
 
 @functools.lru_cache(maxsize=8)
@@ -47,6 +64,17 @@ def _dot(a: NDArray, b: NDArray) -> float:
 def _gram(j: NDArray[np.float64], r: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
     """(jᵀ j, jᵀ r) of a tall Jacobian, single-threaded (OpenCV, einsum: no BLAS)."""
     return cv2.mulTransposed(j, True), np.einsum("ij,i->j", j, r)
+
+
+def _median(v: NDArray[np.float32]) -> float:
+    """``np.median`` of a finite 1-D float32 array, bit for bit (the middle value, or
+    the float32 mean of the middle two), without its NaN checks and dispatch."""
+    n = v.size
+    h = n // 2
+    if n % 2:
+        return float(np.partition(v, h)[h])
+    part = np.partition(v, (h - 1, h))
+    return float(np.float32(part[h - 1] + part[h]) / np.float32(2.0))
 
 
 def _trimmed_sigma(d: NDArray[np.float32]) -> float:

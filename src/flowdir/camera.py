@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import motion
-from ._cells import FlowGrid, _base, _dot, _trimmed_sigma
+from ._cells import FlowGrid, _base, _dot, _median, _trimmed_sigma
 
 __all__ = ["CAMERA_STILL_PX", "CameraMotion", "camera_components", "classify_camera"]
 
@@ -301,25 +301,29 @@ def _sway(
     """
     h, w = f0.shape
     m = np.zeros((2, 3))
-    inner = (slice(2, h - 2, k), slice(2, w - 2, k))
     a = (f0[2:-2:k, 3:-1:k] - f0[2:-2:k, 1:-3:k]) * np.float32(0.5)
     b = (f0[3:-1:k, 2:-2:k] - f0[1:-3:k, 2:-2:k]) * np.float32(0.5)
     fx, fy, valid = grid.window(2, h - 2, 2, w - 2, k)
     sf = np.float32(still)
-    sel = (a * a + b * b >= np.float32(9.0)) & (fx * fx + fy * fy < sf * sf)
+    g2 = a * a
+    g2 += b * b
+    f2 = fx * fx
+    f2 += fy * fy
+    sel = (g2 >= np.float32(9.0)) & (f2 < sf * sf)
     if valid is not None:
         sel &= valid
-    ys, xs = np.nonzero(sel)
-    if ys.size < 24:
-        return m, int(ys.size)
-    a, b = a[ys, xs], b[ys, xs]
-    m[0, 2] = float(np.median(fx[ys, xs]))
-    m[1, 2] = float(np.median(fy[ys, xs]))
+    idx = np.flatnonzero(sel)
+    if idx.size < 24:
+        return m, int(idx.size)
+    a, b = a.ravel()[idx], b.ravel()[idx]
+    m[0, 2] = _median(fx.ravel()[idx])
+    m[1, 2] = _median(fy.ravel()[idx])
+    ys, xs = np.divmod(idx, sel.shape[1])
     px = (xs * k + 2).astype(np.float32)
     py = (ys * k + 2).astype(np.float32)
     cx, cy = (w - 1) / 2, (h - 1) / 2
     xc, yc = (px - cx) / w, (py - cy) / w  # centred, scaled: a well-conditioned system
-    ref = f0[inner][ys, xs]
+    ref = f0.ravel()[(ys * k + 2) * w + xs * k + 2]
     p = np.array([m[0, 2], 0.0, 0.0, m[1, 2], 0.0, 0.0])  # about the centre, per width
     px, py = px.reshape(1, -1), py.reshape(1, -1)
     for _ in range(3):
@@ -333,7 +337,7 @@ def _sway(
             borderMode=cv2.BORDER_REPLICATE,
         ).ravel()
         r = wf - ref
-        r -= np.float32(np.median(r))
+        r -= np.float32(_median(r))
         ok = np.abs(r) <= max(3.0 * _trimmed_sigma(r), 1.0)
         # the Jacobian's rows (6 × n, float32 products as before) of the inliers only;
         # their Gram matrix accumulated in float64 by OpenCV (no BLAS)
@@ -356,7 +360,7 @@ def _sway(
     # back to x' = A x + t in cells: u = p0 + p1 (x − cx)/w + p2 (y − cy)/w
     m[0] = [p[1] / w, p[2] / w, p[0] - (p[1] * cx + p[2] * cy) / w]
     m[1] = [p[4] / w, p[5] / w, p[3] - (p[4] * cx + p[5] * cy) / w]
-    return m, int(ys.size)
+    return m, int(idx.size)
 
 
 def _expansion(
@@ -578,7 +582,10 @@ def _decide(
 
 def _textured(f0: NDArray[np.float32], k: int) -> NDArray[np.bool_]:
     """Cells (k·i, k·j) of ``f0`` whose central-difference gradient is ≥ 3 gray levels
-    per cell (0 on the grid's border rows and columns, where it is not defined)."""
+    per cell (0 on the grid's border rows and columns, where it is not defined).
+
+    (|Δ/2|² ≥ 9 is |Δ|² ≥ 36 bit for bit: halving is exact and commutes with rounding.)
+    """
     h, w = f0.shape
     rows, cols = f0[::k], f0[:, ::k]
     hl, wl = rows.shape[0], cols.shape[1]
@@ -592,9 +599,7 @@ def _textured(f0: NDArray[np.float32], k: int) -> NDArray[np.bool_]:
     if i1 > 1:
         np.subtract(cols[k + 1 : (i1 - 1) * k + 2 : k], cols[k - 1 : (i1 - 1) * k : k],
                     out=gy[1:i1])  # fmt: skip
-    gx *= np.float32(0.5)
-    gy *= np.float32(0.5)
     gx *= gx
     gy *= gy
     gx += gy
-    return gx >= np.float32(9.0)
+    return gx >= np.float32(36.0)

@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import motion as _motion
-from ._cells import MIN_NOISE, FlowGrid, _base, _trimmed_sigma, _trimmed_sigma_of
+from ._cells import MIN_NOISE, FlowGrid, _base, _scratch, _trimmed_sigma, _trimmed_sigma_of
 from .camera import CameraMotion, _decide, _translation
 from .estimators._frames import pyr_down
 from .field import FlowField
@@ -389,11 +389,14 @@ def _evidence(
     # (cv2.remap by the null's displacement, as the flow's warp: cv2.warpAffine would
     # take a quarter of the time, but it rounds the sample positions differently, and
     # the null residual is what the object cells and the noise σ are read from)
-    null = (
-        f1
-        if cx is None
-        else cv2.remap(f1, bx + cx, by + cy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    )
+    if cx is None:
+        null = f1
+    else:
+        mx = np.add(bx, cx, out=_scratch(0, (h, w)))
+        my = np.add(by, cy, out=_scratch(1, (h, w)))
+        null = cv2.remap(
+            f1, mx, my, cv2.INTER_LINEAR, dst=_scratch(2, (h, w)), borderMode=cv2.BORDER_REPLICATE
+        )
 
     def warp(y0: int, y1: int, x0: int, x1: int, k: int = 1) -> tuple[NDArray, NDArray, Any]:
         """frame 1 warped back by the flow on cells [y0, y1) × [x0, x1), every k-th."""
@@ -432,32 +435,56 @@ def _evidence(
         noise = est
     sigma = max(float(noise), MIN_NOISE)
 
-    ref = f0 * np.float32(gain)
+    ref = np.multiply(f0, np.float32(gain), out=_scratch(3, (h, w)))
     ref += np.float32(offset)
     box = (window, window)
-    r_null = cv2.blur(cv2.absdiff(null, ref), box)
+    r_null = cv2.blur(cv2.absdiff(null, ref, dst=_scratch(0, (h, w))), box)
     t = np.float32(threshold * sigma)
     # A cell moves only where the null residual exceeds t (the first test, r_flow ≥ 0):
     # the flow's warp and residual are made in the box of those cells alone (a still
     # pair has none), plus the blur's reach so that they are the full grid's values.
+    # (In place, in this thread's scratch arrays: the same arithmetic, no temporaries.)
     changed = r_null > t
     mask = np.zeros((h, w), bool)
-    r_flow = np.full((h, w), np.nan, np.float32)
+    r_flow = None
     x, y, bw, bh = cv2.boundingRect(changed.view(np.uint8))
     if bw and bh:
         rr = window // 2
         y0, y1, x0, x1 = max(y - rr, 0), min(y + bh + rr, h), max(x - rr, 0), min(x + bw + rr, w)
-        wf, (fx, fy), _ = warp(y0, y1, x0, x1)
-        rf = cv2.blur(cv2.absdiff(wf, ref[y0:y1, x0:x1]), box)
+        outer = (slice(y0, y1), slice(x0, x1))
+        shape = (y1 - y0, x1 - x0)
+        fx, fy, _ = grid.window(y0, y1, x0, x1)
+        mx = np.add(bx[outer], fx, out=_scratch(0, shape))
+        my = np.add(by[outer], fy, out=_scratch(1, shape))
+        wf = cv2.remap(
+            f1, mx, my, cv2.INTER_LINEAR, dst=_scratch(2, shape), borderMode=cv2.BORDER_REPLICATE
+        )
+        rf = cv2.blur(cv2.absdiff(wf, ref[outer], dst=_scratch(0, shape)), box)
         inner = (slice(y - y0, y - y0 + bh), slice(x - x0, x - x0 + bw))
-        rf, fx, fy = rf[inner], fx[inner], fy[inner]
         sl = (slice(y, y + bh), slice(x, x + bw))
-        r_flow[sl] = rf
-        rn = r_null[sl]
-        ux = fx if cx is None else fx - (cx[sl] if np.ndim(cx) else cx)
-        uy = fy if cy is None else fy - (cy[sl] if np.ndim(cy) else cy)
+        if shape == (h, w):
+            r_flow = rf
+        else:
+            r_flow = np.full((h, w), np.nan, np.float32)
+            r_flow[sl] = rf[inner]
+        rf, fx, fy, rn = rf[inner], fx[inner], fy[inner], r_null[sl]
+        cells = (bh, bw)
+        a = np.subtract(rn, rf, out=_scratch(0, cells))
+        m = np.greater(a, t, out=mask[sl])
+        b = np.less(rf, np.multiply(rn, np.float32(explained), out=a), out=_scratch(0, cells, bool))
+        m &= b
+        ux = fx if cx is None else np.subtract(fx, cx[sl] if np.ndim(cx) else cx, out=a)
+        uy = (
+            fy
+            if cy is None
+            else np.subtract(fy, cy[sl] if np.ndim(cy) else cy, out=_scratch(1, cells))
+        )
+        u2 = np.multiply(ux, ux, out=_scratch(2, cells))
+        u2 += np.multiply(uy, uy, out=_scratch(4, cells))
         mf = np.float32(min_flow / step)
-        mask[sl] = (rn - rf > t) & (rf < np.float32(explained) * rn) & (ux * ux + uy * uy > mf * mf)
+        m &= np.greater(u2, mf * mf, out=b)
+    if r_flow is None:
+        r_flow = np.full((h, w), np.nan, np.float32)
     if grow > 0 and mask.any():
         kernel = np.ones((3, 3), np.uint8)
         # Seeds of a single row or column of cells (sway along a static edge, a
@@ -496,8 +523,10 @@ def _null_motion(
     if camera is None:
         return None, None
     if isinstance(camera, CameraMotion):
-        cx, cy = camera.flow((h, w), step)
-        return cx / np.float32(step), cy / np.float32(step)
+        cx, cy = camera.flow((h, w), step)  # fresh arrays: divided in place
+        cx /= np.float32(step)
+        cy /= np.float32(step)
+        return cx, cy
     if isinstance(camera, str):
         if camera != "translation":
             raise FlowdirError(
