@@ -174,9 +174,9 @@ def accuracy(clips: dict[str, Path], method: str) -> list[tuple]:
 CHILD_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
-def timed(cmd: list[str]) -> float:
+def timed(cmd: list[str], env: dict[str, str] | None = None) -> float:
     t = time.perf_counter()
-    subprocess.run(cmd, check=True, capture_output=True, env=CHILD_ENV)
+    subprocess.run(cmd, check=True, capture_output=True, env=env or CHILD_ENV)
     return time.perf_counter() - t
 
 
@@ -202,6 +202,12 @@ def main() -> None:
     ap.add_argument("--method", default="fast")
     ap.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "flowdir-bench")
     ap.add_argument("--no-motionflow", action="store_true")
+    ap.add_argument(
+        "--before",
+        type=Path,
+        help="Another checkout's src folder: its flowdir video runs too, interleaved "
+        "(before/after a change in one run)",
+    )
     args = ap.parse_args()
     work = args.workdir
     work.mkdir(parents=True, exist_ok=True)
@@ -253,14 +259,20 @@ def main() -> None:
         # the annotated video: colour decoding, drawing and x264 on top of the same run
         annotated: ours_cmd(m, "--annotate", str(work / "annotated.mp4")),
     }
+    envs: dict[str, dict[str, str]] = {}
+    if args.before is not None:  # the same commands from the other tree, in the same rounds
+        before_env = {**CHILD_ENV, "PYTHONPATH": str(args.before.resolve())}
+        for k in [own, ultra]:
+            cmds[f"{k} (before: {args.before})"] = cmds[k]
+            envs[f"{k} (before: {args.before})"] = before_env
     targets = {own: "≥ 0.6", f"{own} --no-objects": "≥ 0.6", ultra: "≥ 1.0",
                f"{ultra} --no-objects": "≥ 1.0"}  # fmt: skip
     times: dict[str, list[float]] = {k: [] for k in cmds}
-    for cmd in cmds.values():
-        timed(cmd)  # warm the page cache and imports
+    for k, cmd in cmds.items():
+        timed(cmd, envs.get(k))  # warm the page cache and imports
     for _ in range(args.repeats):
         for k, cmd in cmds.items():
-            times[k].append(timed(cmd))
+            times[k].append(timed(cmd, envs.get(k)))
     med = {k: statistics.median(v) for k, v in times.items()}
     mb = med[bare]
     mo = med[own]
