@@ -9,9 +9,12 @@ Encoding runs in a thread of its own, off the pipeline's critical path: ``write`
 hands the frame to a bounded queue (it blocks while the queue is full, so a slow
 encoder slows the producer instead of filling memory), the thread converts it to
 YUV 4:2:0 (OpenCV, several times cheaper than PyAV's RGB conversion) and encodes it
-with libx264 at ``preset`` (``veryfast`` by default: a 640×480 frame in a few
-milliseconds, where libx264's default ``medium`` costs several times that) using
-libx264's own threads. An error in the thread is raised, once, as a
+with libx264 at ``preset``, using libx264's own threads. The default is ``ultrafast``:
+drawn arrows and text are detail x264 pays for, and on a 640×480 annotated frame of a
+moving texture ``veryfast`` costs 10.5 ms of CPU, ``superfast`` 6.0 ms and ``ultrafast``
+2.9 ms (for a file about twice ``superfast``'s at the same ``crf``), against about 27 ms
+for the flow and statistics of the pair: the slower presets made the annotated run
+several tenths slower than the run without. An error in the thread is raised, once, as a
 :class:`~flowdir.motion.FlowdirError` naming the file by the next ``write`` or by
 ``close``.
 """
@@ -71,7 +74,7 @@ class AnnotatedWriter:
         height: int,
         fps: float | None,
         *,
-        preset: str = "veryfast",
+        preset: str = "ultrafast",
         crf: int = 23,
         tune: str | None = None,
         queue_size: int = 8,
