@@ -1,13 +1,17 @@
-"""Peak memory of ``flowdir video`` on a long 1080p clip (default: 10 minutes at 30 fps).
+"""Peak memory of ``flowdir video`` on long 1080p clips: flat in the clip's length?
 
-The clip is made here: flowdir's periodic band-limited texture (1920×1080) that moves (3, −2) px per
-frame, H.264. It is written once into --workdir and reused. Then ``flowdir video CLIP
---method fast --out rows.parquet --quiet`` runs as a child process, and its peak
-resident memory (``getrusage(RUSAGE_CHILDREN).ru_maxrss``) and time are printed with
-a short clip of the same size for comparison: streaming means the peak does not grow
-with the length. Target: < 400 MB for the 10-minute clip.
+The clips are made here: flowdir's periodic band-limited texture (1920×1080) that moves
+(3, −2) px per frame, H.264 (libx264 ultrafast, crf 20), at ``--fps``. Each is written
+once into --workdir and reused. Then ``flowdir video CLIP --method fast --out
+rows.parquet --quiet`` (and, with ``--annotate``, the same with ``--annotate out.mp4``)
+runs as a child process per clip, and its peak resident memory
+(``getrusage(RUSAGE_CHILDREN).ru_maxrss`` of a fresh wrapper process) and time are
+printed. Streaming means the peak does not grow with the length: give several lengths
+(``--minutes 0.25 1 3 10``); where 10 minutes take too long on a machine, the slope
+over the shorter ones is the measurement (MB per minute, least squares). Target:
+< 400 MB for a 10-minute clip.
 
-Run:  .venv/bin/python bench/video_memory.py [--minutes 10] [--method fast]
+Run:  .venv/bin/python bench/video_memory.py [--minutes 0.25 10] [--fps 25] [--annotate]
 """
 
 from __future__ import annotations
@@ -25,15 +29,16 @@ import numpy as np
 
 from flowdir import evaluate
 
-W, H, FPS = 1920, 1080, 30
+W, H = 1920, 1080
 
 
-def make_clip(path: Path, frames: int) -> None:
+def make_clip(path: Path, frames: int, fps: int) -> None:
     # periodic, so np.roll moves it exactly
     tex = np.clip(np.rint(evaluate.texture((H, W))), 0, 255).astype(np.uint8)
-    tb = Fraction(1, FPS)
-    with av.open(str(path), "w") as c:
-        s = c.add_stream("libx264", rate=FPS)
+    tb = Fraction(1, fps)
+    tmp = path.with_suffix(".part.mp4")  # an interrupted run leaves no short clip behind
+    with av.open(str(tmp), "w") as c:
+        s = c.add_stream("libx264", rate=fps)
         s.width, s.height, s.pix_fmt = W, H, "yuv420p"
         s.codec_context.time_base = s.time_base = tb
         s.options = {"crf": "20", "preset": "ultrafast"}
@@ -45,6 +50,7 @@ def make_clip(path: Path, frames: int) -> None:
                 c.mux(p)
         for p in s.encode():
             c.mux(p)
+    tmp.replace(path)
 
 
 # A fresh process per measurement, so that RUSAGE_CHILDREN holds that one run's peak.
@@ -56,11 +62,11 @@ print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
 """
 
 
-def measure(clip: Path, method: str, out: Path) -> tuple[float, float]:
+def measure(clip: Path, method: str, out: Path, *extra: str) -> tuple[float, float]:
     """Seconds and peak RSS (MB) of one ``flowdir video`` process."""
     t = time.perf_counter()
     p = subprocess.run(
-        [sys.executable, "-c", WRAP, str(clip), "--method", method, "--out", str(out)],
+        [sys.executable, "-c", WRAP, str(clip), "--method", method, "--out", str(out), *extra],
         check=True,
         capture_output=True,
         text=True,
@@ -68,31 +74,55 @@ def measure(clip: Path, method: str, out: Path) -> tuple[float, float]:
     return time.perf_counter() - t, int(p.stdout.strip()) / 1024  # ru_maxrss is in kB
 
 
+def slope(xs: list[float], ys: list[float]) -> float:
+    """Least-squares MB per minute (0 with a single length)."""
+    if len(set(xs)) < 2:
+        return 0.0
+    return float(np.polyfit(xs, ys, 1)[0])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--minutes", type=float, nargs="+", default=[1 / 6, 10.0])
+    ap.add_argument("--fps", type=int, default=25)
     ap.add_argument("--method", default="fast")
+    ap.add_argument("--annotate", action="store_true", help="also with --annotate out.mp4")
     ap.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "flowdir-bench")
     args = ap.parse_args()
     args.workdir.mkdir(parents=True, exist_ok=True)
-    short = args.workdir / "1080p-10s.mp4"
-    long = args.workdir / f"1080p-{args.minutes:g}min.mp4"
-    for path, frames in ((short, 10 * FPS), (long, int(args.minutes * 60 * FPS))):
+    clips = []
+    for minutes in sorted(args.minutes):
+        frames = int(round(minutes * 60 * args.fps))
+        path = args.workdir / f"1080p-{args.fps}fps-{frames}f.mp4"
         if not path.exists():
             print(f"writing {path.name} ({frames} frames) …", flush=True)
-            make_clip(path, frames)
+            make_clip(path, frames, args.fps)
+        clips.append((minutes, frames, path))
+    runs = {"": ()}
+    if args.annotate:
+        runs[" --annotate"] = ("--annotate", str(args.workdir / "annotated-1080p.mp4"))
     rows = []
-    for path in (short, long):
-        secs, mb = measure(path, args.method, args.workdir / "rows.parquet")
-        with av.open(str(path)) as c:
-            n = c.streams.video[0].frames
-        rows.append((path.name, n, secs, n / secs, mb))
-    print(f"\nflowdir video --method {args.method}, {W}×{H}\n")
-    print("| clip | frames | seconds | frames/s | peak RSS MB |")
-    print("|---|---|---|---|---|")
+    for minutes, frames, path in clips:
+        for name, extra in runs.items():
+            secs, mb = measure(path, args.method, args.workdir / "rows.parquet", *extra)
+            rows.append((name, minutes, frames, secs, frames / secs, mb))
+            print(f"  {path.name}{name}: {secs:.0f} s, peak {mb:.0f} MB", flush=True)
+    print(f"\nflowdir video --method {args.method}, {W}×{H} at {args.fps} fps\n")
+    print("| run | minutes | frames | seconds | frames/s | peak RSS MB |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2]:.1f} | {r[3]:.1f} | {r[4]:.0f} |")
-    print("\ntarget: peak < 400 MB for the long clip")
+        print(
+            f"| flowdir video{r[0]} | {r[1]:.2f} | {r[2]} | {r[3]:.1f} | {r[4]:.1f} | {r[5]:.0f} |"
+        )
+    for name in runs:
+        pts = [(r[1], r[5]) for r in rows if r[0] == name]
+        s = slope([m for m, _ in pts], [mb for _, mb in pts])
+        at10 = pts[-1][1] + s * (10 - pts[-1][0])
+        print(
+            f"\nflowdir video{name}: {s:+.2f} MB per minute of clip; at 10 minutes "
+            f"{'measured' if pts[-1][0] >= 10 else 'extrapolated'} "
+            f"{pts[-1][1] if pts[-1][0] >= 10 else at10:.0f} MB (target < 400 MB)"
+        )
 
 
 if __name__ == "__main__":
