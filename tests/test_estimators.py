@@ -599,3 +599,14 @@ def test_methods_verbose_shows_the_bounds(capsys) -> None:
     out = capsys.readouterr().out
     assert "tau=0.25 (in (0, 0.25])" in out and "poly_n=5 (one of 5, 7)" in out
     assert "inner_iterations=30 (in 1..100)" in out
+
+
+def test_opencv_object_cache_evicts_the_least_recently_used_only():
+    from flowdir.estimators import opencv
+
+    hot = opencv.cached(("test-hot",), object)
+    first = opencv.cached(("test-cold", 0), object)
+    for i in range(1, 2 * opencv._CACHE_SIZE):
+        opencv.cached(("test-cold", i), object)
+        assert opencv.cached(("test-hot",), object) is hot  # used all along: kept
+    assert opencv.cached(("test-cold", 0), object) is not first  # long unused: made again

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import threading
+from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
@@ -41,13 +42,21 @@ _CACHE_SIZE = 16
 
 
 def cached(key: tuple[Any, ...], factory: Callable[[], Any]) -> Any:
-    """An OpenCV object for ``key``, made once per thread (they are not thread-safe)."""
-    cache: dict[tuple[Any, ...], Any] = _local.__dict__.setdefault("cache", {})
+    """An OpenCV object for ``key``, made once per thread (they are not thread-safe).
+
+    The last :data:`_CACHE_SIZE` keys used are kept; a new one evicts the least
+    recently used. (Clearing the whole cache instead made every method rebuild its DIS
+    instance, buffers and all, after a benchmark's 16th configuration × frame size.)
+    """
+    cache: OrderedDict[tuple[Any, ...], Any] = _local.__dict__.setdefault("cache", OrderedDict())
     obj = cache.get(key)
     if obj is None:
-        if len(cache) >= _CACHE_SIZE:
-            cache.clear()
-        obj = cache[key] = factory()
+        obj = factory()
+        cache[key] = obj
+        if len(cache) > _CACHE_SIZE:
+            cache.popitem(last=False)
+    else:
+        cache.move_to_end(key)
     return obj
 
 
