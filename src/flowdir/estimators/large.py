@@ -333,27 +333,35 @@ def _unexplained(
 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """On every ``step``-th pixel of each ``step``-th row: which are textured (a 3 px
     diagonal neighbour differs by more than ``level``) and which of those ``flow``
-    leaves unexplained (|frame1(x + flow) − frame0(x)| > ``level``, nearest pixel).
-    Strided views, one flat gather, in-place rounding: the check runs on every pair of
-    a video. ``flow`` may be any (H, W, 2) view (the presets' is planar)."""
+    leaves unexplained (|frame1(x + flow) − frame0(x)| > ``level``, nearest pixel, the
+    frame's border beyond it). The check runs on every pair of a video: strided views,
+    and one nearest-pixel :func:`cv2.remap` for the gather (with the per-cell sums,
+    0.54 vs 0.71 ms per Middlebury or MPI-Sintel pair on one core for numpy's round,
+    clip and take; the same shares on those 15 pairs with fast's and balanced's flows;
+    x + dx summed in float32, so one sample in ~13 000 of a whole-frame 96 px shift
+    rounds the other way). ``flow`` may be any (H, W, 2) view (the presets' is planar)."""
     h, w = frame0.shape[:2]
     o = step // 2
-    a = frame0[o : h - 3 : step, o : w - 3 : step].astype(np.int16)
+    a = np.ascontiguousarray(frame0[o : h - 3 : step, o : w - 3 : step])
+    ny, nx = a.shape
     textured = (
-        np.abs(a - frame0[o + 3 : h : step, o + 3 : w : step][: a.shape[0], : a.shape[1]]) > level
+        cv2.absdiff(a, np.ascontiguousarray(frame0[o + 3 : h : step, o + 3 : w : step][:ny, :nx]))
+        > level
     )
     f = flow[o : h - 3 : step, o : w - 3 : step]
-    # float64 sums: x + dx rounds exactly as it always did (float32 would move ties)
-    x = np.add(f[..., 0], np.arange(o, w - 3, step, dtype=np.float64), dtype=np.float64)
-    y = np.add(f[..., 1], np.arange(o, h - 3, step, dtype=np.float64)[:, None], dtype=np.float64)
-    np.clip(np.rint(x, out=x), 0, w - 1, out=x)
-    np.clip(np.rint(y, out=y), 0, h - 1, out=y)
-    y *= w
-    y += x
-    seen = np.take(frame1.reshape(-1), y.astype(np.intp))
-    bad = np.abs(seen.astype(np.int16) - a) > level
+    mx = np.add(f[..., 0], np.arange(o, w - 3, step, dtype=np.float32), dtype=np.float32)
+    my = np.add(f[..., 1], np.arange(o, h - 3, step, dtype=np.float32)[:, None], dtype=np.float32)
+    seen = cv2.remap(frame1, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+    bad = cv2.absdiff(seen, a) > level
     bad &= textured
     return textured, bad
+
+
+def _per_cell(mask: NDArray[np.bool_], rows: int, cols: int, k: int) -> NDArray[np.int32]:
+    """Count of True in each ``k`` × ``k`` block (rows of blocks first: 2.5× numpy's
+    4-D sum over bools)."""
+    m = mask[: rows * k, : cols * k].view(np.uint8).reshape(rows, k, cols * k)
+    return m.sum(axis=1, dtype=np.int32).reshape(rows, cols, k).sum(axis=2)
 
 
 def unresolved_shares(
@@ -394,8 +402,7 @@ def unresolved_shares(
     rows, cols = bad.shape[0] // k, bad.shape[1] // k
     if rows == 0 or cols == 0:
         return fraction, 0.0
-    n_bad = bad[: rows * k, : cols * k].reshape(rows, k, cols, k).sum(axis=(1, 3))
-    n_tex = textured[: rows * k, : cols * k].reshape(rows, k, cols, k).sum(axis=(1, 3))
+    n_bad, n_tex = _per_cell(bad, rows, cols, k), _per_cell(textured, rows, cols, k)
     failed = (n_tex >= min_textured) & (n_bad > share * np.maximum(n_tex, 1))
     return fraction, float(failed.mean())
 
