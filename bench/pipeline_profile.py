@@ -163,6 +163,11 @@ def patch(tm: Timers) -> list[tuple[Any, str, Any]]:
         "__post_init__",
         tm.wrap("FlowField (dx, dy de-interleaved)", FlowField.__post_init__),
     )
+    put(
+        FlowField,
+        "from_array",
+        classmethod(tm.wrap("FlowField (dx, dy de-interleaved)", FlowField.from_array.__func__)),
+    )
     put(moving, "scene_motion", tm.wrap("evidence/camera (scene_motion)", moving.scene_motion))
     put(pipeline, "_object_cells", tm.wrap("object cells", pipeline._object_cells))
     put(FlowField, "statistics", tm.wrap("statistics", FlowField.statistics))
