@@ -360,3 +360,31 @@ def test_frame_before_gives_the_displacement_over_two_intervals():
     assert pair.speed == pytest.approx(60.0, rel=0.03)
     assert two.speed == pytest.approx(75.0, rel=0.015)
     assert abs(float(angle_difference(two.direction, 0.0))) < 0.5
+
+
+def test_refined_velocity_is_the_objects_own_under_a_panning_camera():
+    """The scene moves 4 px left per frame (the camera pans right), a square 1 px left:
+    3 px/frame right of the background (75 px/s at 25 fps), not LK's −1 px on screen."""
+    from flowdir.camera import CameraMotion
+    from flowdir.field import FlowField
+    from flowdir.objects import segment
+    from flowdir.objects.synthetic import SceneObject
+
+    scene = ObjectScene(
+        (160, 220),
+        2,
+        25.0,
+        (
+            SceneObject(1, "rect", 400, 300, 110, 80, -4.0, 0.0, 3, 110.0),  # the background
+            SceneObject(2, "rect", 40, 40, 110, 80, -1.0, 0.0, 7, 150.0),
+        ),
+    )
+    f0, f1 = (scene.frame(k).round().astype(np.uint8) for k in (0, 1))
+    mask = np.zeros((160, 220), bool)
+    mask[60:100, 88:132] = True
+    dx = np.where(mask, -1.0, -4.0).astype(np.float32)
+    flow = FlowField(dx, np.zeros_like(dx), dt=0.04)
+    m = [[1.0, 0.0, -4.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    cam = CameraMotion("affine", m, -4.0, 0.0, 100.0, 180.0, 0.0, 1.0, 1.0, kind="pan")
+    (obj,) = segment(flow, mask=mask, frames=(f0, f1), camera=cam)
+    assert obj.vx == pytest.approx(75.0, rel=0.02) and abs(obj.vy) < 1.0

@@ -303,7 +303,7 @@ def segment(
         if before is not None:
             ratio = float(before[1]) / dt if flow.dt is not None else 1.0
             prior = (_gray(before[0]), ratio) if ratio > 0 else None
-        refined = _refine(pieces, dx, dy, step, grays, prior)
+        refined = _refine(pieces, dx, dy, step, grays, prior, camera)
     for i, (piece, (x, y)) in enumerate(pieces):
         obj = _describe(
             piece,
@@ -578,9 +578,15 @@ _LK = dict(
     winSize=(9, 9),
     maxLevel=1,
     criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 10, 0.02),
-    flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+    flags=cv2.OPTFLOW_USE_INITIAL_FLOW | cv2.OPTFLOW_LK_GET_MIN_EIGENVALS,
 )
 _MAX_POINTS = 24
+_ALIGN = 2 ** _LK["maxLevel"]
+# the crop's margin around the points, px: the LK window at the pyramid's top level
+_MARGIN = (_LK["winSize"][0] // 2 + 2) * _ALIGN
+# texture below which a point keeps the flow (OpenCV drops points under 1e-4; 1e-3
+# sits between a flat car body, ~1e-5–1e-4, and textured objects at CRF 35, ≥ 1e-2)
+_FLAT = 1e-3
 # crop margin around an object's points (px): the LK window at the pyramid's top level
 _K3 = np.ones((3, 3), np.uint8)
 
@@ -601,12 +607,15 @@ def _refine(
     step: int,
     grays: tuple[NDArray[np.uint8], NDArray[np.uint8]],
     before: tuple[NDArray[np.uint8], float] | None = None,
+    camera: CameraMotion | None = None,
 ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]] | None]:
-    """Per-point displacements (px per pair) of each piece's core by Lucas–Kanade.
+    """Per-point displacements (px per pair) of each piece's core by Lucas–Kanade,
+    less what ``camera`` did there (the dense flow ``dx``, ``dy`` has it subtracted).
 
     With ``before`` (the frame before ``grays[0]`` and the ratio of its interval to
     the pair's), each point is also tracked back into it and its displacement is the
     centred difference over both intervals, where the point moved alike over both.
+    A point whose window has no texture keeps the dense flow's displacement.
     """
     p0s, ds, counts = [], [], []
     for piece, (x0, y0) in pieces:
@@ -622,19 +631,42 @@ def _refine(
         ds.append(np.stack([dx[gy, gx], dy[gy, gx]], 1))
         counts.append(ys.size)
     p0 = np.concatenate(p0s).astype(np.float32).reshape(-1, 1, 2)
-    d = np.concatenate(ds).astype(np.float32)
-    g0 = grays[0]
-    p1, ok = _lk(g0, grays[1], p0, d)
+    # LK sees the image's motion: the object's own plus the camera's
+    cam = _camera_at(camera, p0.reshape(-1, 2))
+    d = (np.concatenate(ds) + cam).astype(np.float32)
+    # LK on a crop around the points (their windows and displacements), not the whole
+    # frames: its pyramids and gradients cost what the objects' size does. The crop
+    # starts on the pyramid's grid, so its levels sample the frame's pixels.
+    ratio = 1.0 if before is None else before[1]
+    reach = float(np.abs(d).max(initial=0.0)) * max(1.0, ratio) + _MARGIN
+    hh, ww = grays[0].shape
+    cx0 = max(0, int(p0[..., 0].min() - reach)) // _ALIGN * _ALIGN
+    cy0 = max(0, int(p0[..., 1].min() - reach)) // _ALIGN * _ALIGN
+    crop = (
+        slice(cy0, min(hh, int(p0[..., 1].max() + reach) + 2)),
+        slice(cx0, min(ww, int(p0[..., 0].max() + reach) + 2)),
+    )
+    p0 -= np.float32([cx0, cy0])
+    g0 = grays[0][crop]
+    p1, ok, eig = _lk(g0, grays[1][crop], p0, d)
     base = p0.reshape(-1, 2).astype(np.float64)
     disp = p1 - base
+    # A window with no texture gives LK nothing to hold on to (a car's roof: where it
+    # ends up hangs on rounding): such a point keeps the dense flow's displacement.
+    flat = eig < _FLAT
+    disp[flat] = d[flat]
+    ok |= flat
     if before is not None:
-        ratio = before[1]
-        pb, okb = _lk(g0, before[0], p0, -d * np.float32(ratio))
+        pb, okb, _ = _lk(g0, before[0][crop], p0, -d * np.float32(ratio))
         back = pb - base
+        back[flat] = -d[flat] * ratio
+        okb |= flat
         # where the point moved alike over both intervals (it was there in the frame
         # before, not uncovered since)
         steady = ok & okb & (np.hypot(*(disp + back / ratio).T) <= 0.5 + 0.5 * np.hypot(*disp.T))
         centred = (disp - back) / (1.0 + ratio)
+        centred -= cam
+    disp -= cam
     out: list[tuple[NDArray[np.float64], NDArray[np.float64]] | None] = []
     start = 0
     for c in counts:
@@ -647,11 +679,22 @@ def _refine(
     return out
 
 
+def _camera_at(camera: CameraMotion | None, pts: NDArray[np.float32]) -> NDArray[np.float64]:
+    """The displacement ``camera`` gives points (N, 2) of frame 0, px per pair; zeros
+    without one."""
+    if camera is None:
+        return np.zeros((len(pts), 2))
+    m = np.asarray(camera.matrix, dtype=np.float64)
+    p = np.column_stack([pts.astype(np.float64), np.ones(len(pts))]) @ m.T
+    return p[:, :2] / p[:, 2:3] - pts
+
+
 def _lk(
     a: NDArray[np.uint8], b: NDArray[np.uint8], q: NDArray[np.float32], d: NDArray[np.float32]
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float32]]:
     """Points ``q`` of ``a`` tracked into ``b`` from the guess ``q + d``: where they are
-    in ``b`` (N, 2) and which were found."""
+    in ``b`` (N, 2), which were found, and the texture of their windows (the smaller
+    eigenvalue of the gradients' matrix per window pixel, OpenCV's scale)."""
     guess = q + d.reshape(-1, 1, 2)
-    q1, status, _ = cv2.calcOpticalFlowPyrLK(a, b, q, guess, **_LK)
-    return q1.reshape(-1, 2).astype(np.float64), status.ravel() == 1
+    q1, status, eig = cv2.calcOpticalFlowPyrLK(a, b, q, guess, **_LK)
+    return q1.reshape(-1, 2).astype(np.float64), status.ravel() == 1, eig.ravel()
