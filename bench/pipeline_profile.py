@@ -171,9 +171,10 @@ def patch(tm: Timers) -> list[tuple[Any, str, Any]]:
     put(moving, "scene_motion", tm.wrap("evidence/camera (scene_motion)", moving.scene_motion))
     put(pipeline, "_object_cells", tm.wrap("object cells", pipeline._object_cells))
     put(FlowField, "statistics", tm.wrap("statistics", FlowField.statistics))
-    # the pipeline reads the flow once on the statistics' grid, for the frame and regions
-    put(field._Sampled, "__init__", tm.wrap("statistics", field._Sampled.__init__))
-    put(field._Sampled, "statistics", tm.wrap("statistics", field._Sampled.statistics))
+    sampled = getattr(field, "_Sampled", None)  # (absent from older trees: --before runs)
+    if sampled is not None:  # the flow read once on the statistics' grid, frame and regions
+        put(sampled, "__init__", tm.wrap("statistics", sampled.__init__))
+        put(sampled, "statistics", tm.wrap("statistics", sampled.statistics))
     put(seg, "segment", tm.wrap("segmentation", seg.segment))
     put(Persistence, "update", tm.wrap("still gate", Persistence.update))
     put(ObjectStage, "update", tm.wrap("tracking + lines", ObjectStage.update))
