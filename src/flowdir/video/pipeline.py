@@ -129,7 +129,7 @@ def _object_cells(
     # Only cells the evidence left out can be added: test the flow there alone (a few
     # hundred cells, not the grid), read at the cells' pixels (step·j, step·i).
     changed = null > np.float32(threshold * max(float(evidence.noise), MIN_NOISE))
-    ys, xs = np.nonzero(changed & ~mask)
+    ys, xs = np.divmod(np.flatnonzero(changed & ~mask), w)  # 2-D nonzero is 7× slower
     fx, fy = flow.dx[ys * st, xs * st], flow.dy[ys * st, xs * st]
     fast = fx * fx + fy * fy > 0.25
     ys, xs = ys[fast], xs[fast]
