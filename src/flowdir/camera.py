@@ -301,6 +301,7 @@ def _sway(
     """
     h, w = f0.shape
     m = np.zeros((2, 3))
+    inner = (slice(2, h - 2, k), slice(2, w - 2, k))
     a = (f0[2:-2:k, 3:-1:k] - f0[2:-2:k, 1:-3:k]) * np.float32(0.5)
     b = (f0[3:-1:k, 2:-2:k] - f0[1:-3:k, 2:-2:k]) * np.float32(0.5)
     fx, fy, valid = grid.window(2, h - 2, 2, w - 2, k)
@@ -318,12 +319,11 @@ def _sway(
     a, b = a.ravel()[idx], b.ravel()[idx]
     m[0, 2] = _median(fx.ravel()[idx])
     m[1, 2] = _median(fy.ravel()[idx])
-    ys, xs = np.divmod(idx, sel.shape[1])
-    px = (xs * k + 2).astype(np.float32)
-    py = (ys * k + 2).astype(np.float32)
+    bx, by = _base(h, w, 1)
+    px, py = bx[inner].ravel()[idx], by[inner].ravel()[idx]  # cell (2 + k·i, 2 + k·j)
     cx, cy = (w - 1) / 2, (h - 1) / 2
     xc, yc = (px - cx) / w, (py - cy) / w  # centred, scaled: a well-conditioned system
-    ref = f0.ravel()[(ys * k + 2) * w + xs * k + 2]
+    ref = f0[inner].ravel()[idx]
     p = np.array([m[0, 2], 0.0, 0.0, m[1, 2], 0.0, 0.0])  # about the centre, per width
     px, py = px.reshape(1, -1), py.reshape(1, -1)
     for _ in range(3):
@@ -339,19 +339,19 @@ def _sway(
         r = wf - ref
         r -= np.float32(_median(r))
         ok = np.abs(r) <= max(3.0 * _trimmed_sigma(r), 1.0)
-        # the Jacobian's rows (6 × n, float32 products as before) of the inliers only;
-        # their Gram matrix accumulated in float64 by OpenCV (no BLAS)
         ak, bk, xk, yk = a[ok], b[ok], xc[ok], yc[ok]
-        jac = np.empty((6, ak.size), np.float32)
-        jac[0], jac[3] = ak, bk
+        # the inliers' Jacobian rows (float32 products, as before) and the residual as
+        # a 7th row: one OpenCV product (float64 sums, no BLAS) gives JᵀJ and Jᵀr
+        jac = np.empty((7, ak.size), np.float32)
+        jac[0], jac[3], jac[6] = ak, bk, r[ok]
         np.multiply(ak, xk, out=jac[1])
         np.multiply(ak, yk, out=jac[2])
         np.multiply(bk, xk, out=jac[4])
         np.multiply(bk, yk, out=jac[5])
-        hm = cv2.mulTransposed(jac, False, dtype=cv2.CV_64F)
-        jr = np.einsum("ij,j->i", jac, r[ok], dtype=np.float64)
-        ev = np.linalg.eigvalsh(hm)  # symmetric: its condition number is λmax / λmin
-        if ev.sum() < 1.0 or ev[0] <= ev[-1] * 1e-8:
+        g = cv2.mulTransposed(jac, False, dtype=cv2.CV_64F)
+        hm, jr = np.ascontiguousarray(g[:6, :6]), g[:6, 6]
+        ev = cv2.eigen(hm)[1].ravel()  # symmetric: condition number λmax / λmin
+        if ev.sum() < 1.0 or ev[-1] <= ev[0] * 1e-8:
             break
         d = np.linalg.solve(hm, -jr)
         p += d

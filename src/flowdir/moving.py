@@ -84,7 +84,9 @@ class MotionEvidence:
         The brightness map frame1 ≈ gain · frame0 + offset fitted to the pair.
     null_residual, flow_residual : (h, w) float32
         Local mean |frame1 − frame0| (gray levels) under the null motion and under
-        the flow, both after the brightness map.
+        the flow, both after the brightness map. The flow's is computed only in the
+        box around the cells whose null residual exceeds the threshold (no other
+        cell can move) and is NaN outside it.
     """
 
     mask: NDArray[np.bool_]
@@ -123,6 +125,8 @@ def _down(img: NDArray, step: int) -> NDArray[np.float32]:
     return img.astype(np.float32, copy=False)
 
 
+_KERNEL = np.ones((3, 3), np.uint8)
+
 _REDUCED: OrderedDict[tuple[int, int], tuple[weakref.ref, NDArray[np.float32]]] = OrderedDict()
 _REDUCED_LOCK = threading.Lock()
 _REDUCED_SIZE = 6
@@ -156,22 +160,31 @@ def _reduced(img: NDArray, step: int) -> NDArray[np.float32]:
 
 
 def _fit_gain(x: NDArray[np.float32], y: NDArray[np.float32]) -> tuple[float, float]:
-    """Robust least squares y ≈ g·x + o of two samples (1-D; two passes, outliers out)."""
+    """Robust least squares y ≈ g·x + o of two samples (1-D; two passes, outliers out).
+
+    The float32 arithmetic of ``xs.var()``, ``xs.mean()`` and ``ys.mean()``, each
+    computed once."""
     keep = None
     g, o = 1.0, 0.0
     for _ in range(2):
         xs, ys = (x, y) if keep is None else (x[keep], y[keep])
         if xs.size < 16:
             break
-        vx = xs.var()
+        mx = xs.mean()
+        dx = xs - mx
+        vx = np.multiply(dx, dx).mean()  # xs.var(), operation for operation
         if vx < 1.0:  # a flat frame: only the offset is defined
             g, o = 1.0, float(np.median(ys - xs))
         else:
-            mx = xs.mean()
-            g = float(((xs - mx) * (ys - ys.mean())).mean() / vx)
+            my = ys.mean()
+            dx *= ys - my
+            g = float(dx.mean() / vx)
             g = min(max(g, 0.5), 2.0)
-            o = float(ys.mean() - g * mx)
-        r = np.abs(y - (g * x + o))
+            o = float(my - g * mx)
+        r = x * g
+        r += o
+        np.subtract(y, r, out=r)
+        np.abs(r, out=r)
         keep = r <= max(4.0 * float(r.mean()), 2.0)
     return g, o
 
@@ -377,11 +390,10 @@ def _evidence(
 ) -> MotionEvidence:
     """:func:`motion_mask` on frames and flow already on the evidence grid.
 
-    The null hypothesis warps frame 1 by an affine map (``cv2.warpAffine``: a quarter
-    of a remap's time, no coordinate maps); the brightness map is chosen on the
-    sampled cells that :func:`_fit_gain` and :func:`_trimmed_sigma` read (the same
-    values a dense pass would give them), so only the chosen map's residuals are
-    made at full grid size.
+    The brightness map is chosen on the sampled cells that :func:`_fit_gain` and
+    :func:`_trimmed_sigma` read (the values a full-grid pass gives them there), so
+    only the chosen map's residuals are made at full grid size, and the flow's only
+    where a cell may move.
     """
     h, w = f0.shape
     cx, cy = _null_motion(camera, f0, f1, grid, step)
@@ -486,14 +498,14 @@ def _evidence(
     if r_flow is None:
         r_flow = np.full((h, w), np.nan, np.float32)
     if grow > 0 and mask.any():
-        kernel = np.ones((3, 3), np.uint8)
+        kernel = _KERNEL
         # Seeds of a single row or column of cells (sway along a static edge, a
         # re-coded block's rim) are opened away first: growth would spread them
         # along the edge.
         m8 = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, kernel)
         for _ in range(grow):
             m8 = cv2.dilate(m8, kernel) & changed.view(np.uint8)
-        mask = m8.astype(bool)
+        mask = m8.view(bool)  # 0 or 1: a bool view, no copy
     valid = grid.valid
     if valid is not None:
         mask &= valid
