@@ -16,6 +16,7 @@ DeepFlow 865 ms), because the machine is shared.
     python bench/accuracy.py --methods fast,balanced,accurate,dis-fast,dis-medium,deepflow
     python bench/accuracy.py --repeat 5 --write-measured   # refresh 'flowdir methods'
     python bench/accuracy.py --data ../shared/data/sintel-large --methods fast,balanced,accurate
+    python bench/accuracy.py --methods fast,dis-fast --no-synthetic --repeat 5 --cpu  # CPU ms
 """
 
 from __future__ import annotations
@@ -25,8 +26,11 @@ import dataclasses
 import datetime
 import json
 import platform
+import statistics
 import sys
+import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -155,6 +159,37 @@ def write_measured(
     print(f"wrote {MEASURED_FILE}")
 
 
+def _progress(r: evaluate.Result) -> None:
+    print(f"  {r.sequence:14s} {r.method:14s} {r.epe:.3f} px {r.ms:9.1f} ms", file=sys.stderr)
+
+
+def _cpu_timed(method: str, cpu: dict[tuple[int, str], list[float]]) -> Any:
+    """``estimate`` with ``method``, its process CPU seconds kept per (frame0, method)."""
+
+    def run(a: np.ndarray, b: np.ndarray) -> Any:
+        t = time.process_time()
+        f = estimators.estimate(a, b, method=method)
+        cpu.setdefault((id(a), method), []).append(time.process_time() - t)
+        return f
+
+    return run
+
+
+def _with_cpu_times(
+    results: list[evaluate.Result],
+    pairs: list[evaluate.Pair],
+    cpu: dict[tuple[int, str], list[float]],
+) -> list[evaluate.Result]:
+    """The results with ``ms`` the median CPU time of the timed runs (the first run of
+    each pair and method, the scored warm-up, left out), as the wall times are."""
+    frame_of = {p.name: id(p.frame0) for p in pairs}
+    out = []
+    for r in results:
+        runs = cpu[(frame_of[r.sequence], r.method)][1:]
+        out.append(dataclasses.replace(r, ms=1000 * statistics.median(runs)))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -165,6 +200,10 @@ def main() -> None:
     ap.add_argument("--methods", default="", help="comma-separated names (default: all)")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per pair after a warm-up")
     ap.add_argument("--no-synthetic", action="store_true", help="skip the synthetic suite")
+    ap.add_argument("--cpu", action="store_true",
+                    help="time by the process's CPU time (all threads) instead of the wall "
+                    "clock: steadier on a shared machine, where other jobs stretch wall "
+                    "time unevenly")  # fmt: skip
     ap.add_argument("--write-measured", action="store_true",
                     help="store the Middlebury numbers and the presets' reach "
                     "for 'flowdir methods'")  # fmt: skip
@@ -195,16 +234,21 @@ def main() -> None:
         datasets.append(("synthetic", evaluate.synthetic_suite()))
     for label, pairs in datasets:
         print(f"running {len(names)} methods on {len(pairs)} {label} pairs …", file=sys.stderr)
+        cpu: dict[tuple[int, str], list[float]] = {}
         results = evaluate.benchmark(
             pairs,
-            names,
+            {n: _cpu_timed(n, cpu) for n in names} if args.cpu else names,
             repeat=args.repeat,
-            progress=lambda r: print(
-                f"  {r.sequence:14s} {r.method:14s} {r.epe:.3f} px {r.ms:9.1f} ms", file=sys.stderr
-            ),
+            progress=None if args.cpu else _progress,
         )
+        if args.cpu:
+            results = _with_cpu_times(results, pairs, cpu)
+            for r in results:
+                _progress(r)
         summaries = evaluate.summarize(results)
         print(f"\n## {label} ({len(pairs)} pairs)\n")
+        if args.cpu:
+            print("Times: process CPU ms (all threads), not wall clock.\n")
         print(evaluate.markdown_table(summaries))
         print()
         if label == "middlebury":
