@@ -227,8 +227,10 @@ def segment(
         velocity is refined by pyramidal Lucas–Kanade on points inside its core
         (its cells less a one-cell rim, where dense flow smears into the
         background), started from the dense flow; the velocity is the median of
-        the points' displacements. Dense presets such as ``fast`` smooth the flow
-        of small objects (−30 % speed at 320×240); this brings it to ~1 % (CRF 23).
+        the points' displacements, less the ``camera``'s motion there. A point
+        whose window has no texture (a car's flat roof) keeps the dense flow's
+        displacement. Dense presets such as ``fast`` smooth the flow of small
+        objects (−30 % speed at 320×240); this brings it to ~1 % (CRF 23).
     before : (gray, seconds), optional
         The frame before ``frames[0]`` and the time from it to ``frames[0]`` (s).
         With it the refinement measures each point's displacement over both
@@ -236,7 +238,8 @@ def segment(
         Strong compression jitters where the decoded frames put an object (the
         encoder's motion vectors lag, the residual catches up): at CRF 35 one pair's
         displacement of a 1.5 px/frame object is 14–24 % short in the median, over
-        two pairs 3 %, over twenty 1 %.
+        two pairs 3 %, over twenty 1 %. A moving ``camera`` is taken to have moved
+        alike over both intervals.
     reference : str
         Direction reference, e.g. ``"right-ccw"`` (0° right, counter-clockwise on screen).
     max_share : float
