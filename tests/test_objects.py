@@ -376,3 +376,34 @@ def test_two_walkers_side_by_side_count_two():
         right.move(290 + 2, 380 - 6 * k)  # their boxes touch, never overlap much
         c.update([left, right], t=k * 0.1)
     assert c.counts("A") == (2, 0)
+
+
+def _best_total(cost, limit=1.0):
+    """Least total cost by enumerating every partial matching (rows × columns ≤ 4 × 4):
+    a matched pair costs its entry, an unmatched row or column ``limit / 2``."""
+    import itertools
+
+    nr, nc = cost.shape
+    best = (nr + nc) * limit / 2
+    for choice in itertools.product(range(-1, nc), repeat=nr):
+        used = [c for c in choice if c >= 0]
+        if len(used) != len(set(used)):
+            continue
+        total = sum(cost[r, c] for r, c in enumerate(choice) if c >= 0)
+        best = min(best, total + (nr + nc - 2 * len(used)) * limit / 2)
+    return best
+
+
+def test_match_is_the_least_cost_partial_matching():
+    from flowdir.objects.tracks import match
+
+    rng = np.random.default_rng(12)
+    for _ in range(300):
+        nr, nc = rng.integers(1, 5, size=2)
+        cost = rng.uniform(0.0, 1.6, (nr, nc))
+        cost[rng.random((nr, nc)) < 0.4] = np.inf  # pairs outside the gate
+        rows, cols = match(cost)
+        assert len(set(rows)) == len(rows) and len(set(cols)) == len(cols)
+        assert all(cost[r, c] < 1.0 for r, c in zip(rows, cols, strict=True))
+        total = cost[rows, cols].sum() + (nr + nc - 2 * len(rows)) * 0.5
+        assert total == pytest.approx(_best_total(cost), abs=1e-9)

@@ -46,7 +46,7 @@ from .. import circular, motion
 from ..motion import FlowdirError
 from .segment import MovingObject, agree, merge
 
-__all__ = ["Track", "Tracker", "one_body"]
+__all__ = ["Track", "Tracker", "match", "one_body"]
 
 _BIG = 1e6
 #: The cost of a match no better than none: a detection at the gate's edge that does
@@ -424,26 +424,10 @@ class Tracker:
     def _assign(
         self, tracks: list[Track], objs: list[MovingObject], dt: float
     ) -> tuple[list[int], list[int]]:
-        """Tracks ↔ detections of least total cost, where leaving a track or a
-        detection unmatched costs ``_NO_MATCH / 2``.
-
-        A rectangular assignment alone matches as many pairs as it can: a track
-        then gives its body's detection to a fragment's track and takes a speck at
-        its edge, so that both are matched. With the option of no match (the
-        matrix padded by one dummy per track and per detection) a track coasts
-        for a pair rather than take a detection worse than none.
-        """
+        """Tracks ↔ detections by :func:`match` on the cost below (gated pairs only)."""
         if not tracks or not objs:
             return [], []
-        # imported here: scipy.optimize costs a third of a second of every start-up
-        from scipy.optimize import linear_sum_assignment
-
-        nt, no = len(tracks), len(objs)
-        cost = np.full((nt + no, no + nt), _BIG)
-        cost[nt:, no:] = 0.0  # dummy with dummy: free
-        half = _NO_MATCH / 2
-        cost[np.arange(nt), no + np.arange(nt)] = half  # track i unmatched
-        cost[nt + np.arange(no), np.arange(no)] = half  # detection j unmatched
+        cost = np.full((len(tracks), len(objs)), np.inf)
         for i, tr in enumerate(tracks):
             px, py = tr.position
             bx, by, bw, bh = tr.box
@@ -459,10 +443,73 @@ class Tracker:
                 if (dist > 1 and iou == 0) or opposite:
                     continue
                 cost[i, j] = self.iou_weight * (1 - iou) + (1 - self.iou_weight) * min(dist, 1) + dv
-        rows, cols = linear_sum_assignment(cost)
-        ok = (rows < nt) & (cols < no)
-        ok[ok] = cost[rows[ok], cols[ok]] < _NO_MATCH
-        return rows[ok].tolist(), cols[ok].tolist()
+        return match(cost)
+
+
+def match(cost: np.ndarray, limit: float = _NO_MATCH) -> tuple[list[int], list[int]]:
+    """Rows ↔ columns of least total cost where leaving a row or a column unmatched
+    costs ``limit / 2``: only pairs cheaper than ``limit`` ever match.
+
+    A rectangular assignment alone matches as many pairs as it can: a track then
+    gives its body's detection to a fragment's track and takes a speck at its edge,
+    so that both are matched. With the option of no match a track coasts for a pair
+    rather than take a detection worse than none.
+
+    The problem splits into the connected groups of pairs cheaper than ``limit``; a
+    group with one row or one column is its cheapest pair, and only a group where
+    two rows compete for two columns goes to
+    :func:`scipy.optimize.linear_sum_assignment` (padded with one dummy per row and
+    column), imported then: scipy.optimize costs a third of a second of start-up.
+
+    Examples
+    --------
+    >>> match(np.array([[0.2, 0.5], [0.3, np.inf]]))  # row 1 has only column 0
+    ([0, 1], [1, 0])
+    >>> match(np.array([[0.2, 1.5]]))
+    ([0], [0])
+    """
+    ok = np.asarray(cost) < limit
+    rows: list[int] = []
+    cols: list[int] = []
+    seen_r = np.zeros(ok.shape[0], bool)
+    for r0 in np.flatnonzero(ok.any(axis=1)):
+        if seen_r[r0]:
+            continue
+        group_r, group_c = {int(r0)}, set()  # the connected group of row r0
+        todo = [int(r0)]
+        while todo:
+            new_c = set(np.flatnonzero(ok[todo].any(axis=0)).tolist()) - group_c
+            group_c |= new_c
+            todo = (
+                []
+                if not new_c
+                else sorted(
+                    set(np.flatnonzero(ok[:, sorted(new_c)].any(axis=1)).tolist()) - group_r
+                )
+            )
+            group_r |= set(todo)
+        gr, gc = sorted(group_r), sorted(group_c)
+        seen_r[gr] = True
+        sub = np.where(ok[np.ix_(gr, gc)], cost[np.ix_(gr, gc)], np.inf)
+        if len(gr) == 1 or len(gc) == 1:
+            i, j = np.unravel_index(int(np.argmin(sub)), sub.shape)
+            rows.append(gr[i])
+            cols.append(gc[j])
+            continue
+        from scipy.optimize import linear_sum_assignment
+
+        nr, nc = sub.shape
+        pad = np.full((nr + nc, nc + nr), _BIG)
+        pad[:nr, :nc] = np.where(np.isfinite(sub), sub, _BIG)
+        pad[nr:, nc:] = 0.0  # dummy with dummy: free
+        pad[np.arange(nr), nc + np.arange(nr)] = limit / 2  # row unmatched
+        pad[nr + np.arange(nc), np.arange(nc)] = limit / 2  # column unmatched
+        for i, j in zip(*linear_sum_assignment(pad), strict=True):
+            if i < nr and j < nc and pad[i, j] < limit:
+                rows.append(gr[i])
+                cols.append(gc[j])
+    order = np.argsort(rows, kind="stable")
+    return [rows[k] for k in order], [cols[k] for k in order]
 
 
 def one_body(
