@@ -1,21 +1,25 @@
-"""CPU cost of the motion evidence + camera decision per 640×480 pair, old vs new.
+"""CPU cost of ``scene_motion`` (motion evidence + camera decision) per 640×480 pair,
+old vs new, in one run.
 
 Per pair kind (synthetic 640×480 H.264 frames: still, small object, car filling the
 view, pan, dashcam-like expansion; and frames of ``../shared/data/real/*.mp4`` when
-present, resized to 640×480), the CPU time (``time.process_time``, OpenBLAS workers included;
-``cv2.setNumThreads(1)``, median over ``--runs``) of
+present, resized to 640×480), the CPU time (``time.process_time``, OpenBLAS workers
+included; ``cv2.setNumThreads(1)``, median over ``--runs``) of
 
-* ``fast``: the ``fast`` flow of the pair (the reference: the budget is a fraction of it),
-* ``mask``: ``motion_mask(camera="translation")``,
-* ``scene``: ``scene_motion(...)`` + ``FlowField.statistics(moving=…, camera=…)``,
+* ``flow``: the ``--method`` flow of one pair (for scale),
+* ``old``: ``scene_motion`` of an older commit (``--old``, default HEAD: ``git show`` of
+  its ``_cells.py``, ``camera.py``, ``field.py`` and ``moving.py``, loaded as private
+  modules ``flowdir._old_*`` that import one another),
+* ``new``: ``scene_motion`` of the working tree,
 
-for ``scene_motion`` of an older commit (``--old``, default HEAD: ``git show`` of its
-``moving.py`` and ``field.py``, loaded as private modules) and of the working tree,
-called as the video pipeline does: each frame is the second of one pair and the first
-of the next (``scene new`` reuses its reduced frames across pairs). Old and new run
-interleaved in the same process, on the same frames and flows.
+called as the video pipeline calls it: read-only frames, each the second frame of one
+pair and the first of the next (fresh copies every run, so each frame's reduction is
+made once, on its first pair, as in a video; no cache is carried over runs). Old and
+new run interleaved, on the same frames and flows. ``identical`` says whether both give
+the same evidence mask, null residual and noise σ, camera kind, ambiguity and
+displacement on every pair.
 
-    .venv/bin/python bench/scene_cost.py [--old REV] [--runs 25] [--no-real]
+    .venv/bin/python bench/scene_cost.py [--old REV] [--method fast] [--runs 25] [--no-real]
 """
 
 from __future__ import annotations
