@@ -7,10 +7,11 @@ velocity is a *measurement* (``(x, y, w, h, vx, vy)``), so a track's velocity is
 right from its first pair and its predicted position ``centroid + v·dt`` is where
 the object really goes — two objects passing each other stay apart.
 
-Assignment is :func:`scipy.optimize.linear_sum_assignment` on a cost mixing
-``1 − IoU`` of the predicted and detected boxes, the centroid distance to the
-prediction and the velocity difference, both over a gate of ``max(gate_px,
-0.75 · box size)``; pairs beyond the gate, or moving opposite ways, never match,
+Assignment is the least-cost matching (:func:`match`: Hungarian where tracks
+compete) on a cost mixing ``1 − IoU`` of the predicted and detected boxes, the
+centroid distance to the prediction and the velocity difference, both over a gate
+of ``max(gate_px, 0.75 · box size)``; pairs beyond the gate, or moving opposite
+ways, never match,
 and a match must cost less than leaving the track and the detection unmatched
 (1: no overlap at the gate's edge), so a track coasts for a pair rather than give
 its body's detection to a fragment's track and take a speck at its edge.
