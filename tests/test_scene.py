@@ -112,3 +112,26 @@ def test_no_camera_model_keeps_camera_none_and_still_scene_still():
     a = Texture.random(5, std=30.0).render(SHAPE).astype(np.float32)
     sm = scene_motion(a, a, estimate(a, a, method="fast"), camera=None)
     assert sm.camera is None and not sm.evidence.mask.any()
+
+
+def test_still_share_is_the_share_of_textured_cells_whose_flow_is_near_zero():
+    # the decision samples every 2nd cell each way: its share must be the full grid's
+    # (the definition: textured cells, gradient >= 3 gray levels per cell at half
+    # resolution, whose flow is under still_flow px per pair) within sampling error
+    box = (20, 30, 90, 70)  # 90 × 70 px of 192 × 144: about a fifth of the frame moves
+    a = composite(0, obj_v=(4.0, 0.0), box=box)
+    b = composite(1, obj_v=(4.0, 0.0), box=box)
+    a8, b8 = (np.clip(np.round(x), 0, 255).astype(np.uint8) for x in (a, b))
+    flow = estimate(a8, b8, method="fast")
+    sm = scene_motion(a8, b8, flow)
+    f0 = cv2.pyrDown(a8).astype(np.float32)
+    gx = np.zeros_like(f0)
+    gy = np.zeros_like(f0)
+    gx[:, 1:-1] = (f0[:, 2:] - f0[:, :-2]) / 2
+    gy[1:-1] = (f0[2:] - f0[:-2]) / 2
+    textured = gx**2 + gy**2 >= 9
+    fx, fy = flow.dx[::2, ::2] / 2, flow.dy[::2, ::2] / 2
+    near = (fx**2 + fy**2 < 0.5**2) & textured
+    dense = near.sum() / textured.sum()
+    assert 0.6 < dense < 0.95
+    assert sm.still_share == pytest.approx(dense, abs=0.02)
