@@ -210,8 +210,11 @@ class Preset:
 # median error ≤ 0.02 px on shifts from 0.3 to 6 px of 32×48 to 96×127 textures.
 _SMALL: dict[str, Any] = {"below": 128, "dis": {"preset": "medium", "finest_scale": 0}}
 
-# 0.518 px at ≈1.2× raw DIS fast: DIS fast's patches, one gradient step per propagation
-# pass and no variational refinement (at half resolution it costs more than it gains),
+# 0.518 px at 1.27–1.36× raw DIS fast's CPU time (bench/accuracy.py --cpu, 2026-12-18:
+# the DIS call alone is 1.0–1.15× raw DIS fast's whole estimate; the rest is the
+# pyrDown, the resize back and the large-motion check). DIS fast's patches, one gradient
+# step per propagation pass and no variational refinement (at half resolution it costs
+# more than it gains),
 # solved on half-resolution copies made by cv2.pyrDown. DIS's own half-resolution
 # level (finest_scale=1) box-filters the frames and gave 0.619 px: the Gaussian is the
 # anti-alias filter that was missing. Better on 6 of the 8 sequences (Hydrangea and
@@ -224,7 +227,8 @@ _FAST_DIS = {"preset": "fast", "finest_scale": 0, "descent_iterations": 2, "refi
 # The large-displacement stage (estimators/large.py) runs where the flow leaves more
 # than 40% of the textured pixels unexplained: on the 8 Middlebury pairs fast leaves
 # 3–32% (Grove3 the most), on MPI-Sintel pairs with 100+ px motion 45–60%, on a
-# 48 px whole-frame shift 69%; so on small motion it costs one sampled check (≈0.1 ms).
+# 48 px whole-frame shift 69%; so on small motion it costs one sampled check
+# (large.unresolved_shares: ≈0.5 ms CPU per 640×480 pair).
 _LARGE_AT = 0.4
 
 # Motion of one fast object leaves the whole-frame share low (MPI-Sintel cave_4, 32 px
