@@ -50,7 +50,9 @@ def _arrow_polylines(
 def _polyarrows(
     img: RGB, shafts: NDArray[np.int32], heads: NDArray[np.int32], color: Any, thickness: int
 ) -> None:
-    cv2.polylines(img, [*shafts, *heads], False, color, thickness, cv2.LINE_AA, _SHIFT)
+    # the (N, k, 2) arrays as they are: OpenCV reads each row as a polyline
+    cv2.polylines(img, shafts, False, color, thickness, cv2.LINE_AA, _SHIFT)
+    cv2.polylines(img, heads, False, color, thickness, cv2.LINE_AA, _SHIFT)
 
 
 #: Colour (RGB) of counting lines and their heading arrows.
@@ -97,9 +99,9 @@ class _Layer:
         self._a[sl] = self._a[sl] * (1 - k) + k
 
     def freeze(self) -> _Layer:
-        """Keep the covered part as tiles (runs of 16 × 16 px tiles along a row) of
-        1 − alpha and premultiplied colour, both in 1/256 steps: a blend is integer
-        arithmetic on a few small slices."""
+        """Keep the covered part as rectangles of 16 × 16 px tiles: the layer's colour
+        and the weights of the frame (1 − alpha) and of the colour (alpha), for
+        :func:`cv2.blendLinear` on a few small slices."""
         assert self._p is not None
         a, p, t = self._a, self._p, _TILE
         h, w = a.shape
@@ -107,7 +109,9 @@ class _Layer:
         cover[:h, :w] = a > 1 / 512
         rows, cols = cover.shape[0] // t, cover.shape[1] // t
         occupied = cover.reshape(rows, t, cols, t).any(axis=(1, 3))
-        self.tiles: list[tuple[int, int, int, int, NDArray[np.uint16], NDArray[np.uint16]]] = []
+        # runs of occupied tiles along each tile row, then runs of rows with the same
+        # span as one rectangle: a blend call costs more than its pixels
+        spans: list[list[int]] = []  # [y0, y1, x0, x1] in tiles
         for i in range(rows):
             j = 0
             while j < cols:
@@ -117,23 +121,36 @@ class _Layer:
                 k = j
                 while k < cols and occupied[i, k]:
                     k += 1
-                y0, y1, x0, x1 = i * t, min((i + 1) * t, h), j * t, min(k * t, w)
-                inv = np.rint((1 - a[y0:y1, x0:x1]) * 256).astype(np.uint16)[..., None]
-                pre = np.rint(p[y0:y1, x0:x1] * 256 + 128).astype(np.uint16)  # +128: rounds
-                self.tiles.append((y0, y1, x0, x1, inv, pre))
+                above = next((r for r in spans if r[1] == i and r[2:] == [j, k]), None)
+                if above is not None:
+                    above[1] = i + 1
+                else:
+                    spans.append([i, i + 1, j, k])
                 j = k
+        self.tiles: list[tuple[int, int, int, int, NDArray, NDArray, NDArray[np.uint8]]] = []
+        for ty0, ty1, tx0, tx1 in spans:
+            y0, y1, x0, x1 = ty0 * t, min(ty1 * t, h), tx0 * t, min(tx1 * t, w)
+            alpha = a[y0:y1, x0:x1]
+            # premultiplied colour back to colour where there is some (else unused)
+            color = p[y0:y1, x0:x1] / np.maximum(alpha, 1e-6)[..., None]
+            self.tiles.append(
+                (
+                    y0, y1, x0, x1,
+                    np.ascontiguousarray(1 - alpha, np.float32),
+                    np.ascontiguousarray(alpha, np.float32),
+                    np.clip(np.rint(color), 0, 255).astype(np.uint8),
+                )
+            )  # fmt: skip
         self._p = None
         del self._a
         return self
 
     def blend(self, img: RGB) -> None:
-        """Blend the layer onto ``img`` in place, on its own tiles only."""
-        for y0, y1, x0, x1, inv, pre in self.tiles:
+        """Blend the layer onto ``img`` in place, on its own rectangles only (OpenCV:
+        one vectorised call a rectangle, without the GIL)."""
+        for y0, y1, x0, x1, w_img, w_layer, color in self.tiles:
             roi = img[y0:y1, x0:x1]
-            v = roi * inv  # uint16: at most 255 · 256 + 255 · 256 + 128
-            v += pre
-            v >>= 8
-            roi[:] = v
+            cv2.blendLinear(roi, color, w_img, w_layer, dst=roi)
 
 
 def _dial_geometry(h: int, w: int) -> tuple[int, tuple[int, int], float]:

@@ -6,6 +6,7 @@ comes from :mod:`flowdir.motion`; the pictures write the reference they use.
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 import threading
@@ -192,14 +193,24 @@ def flow_with_legend(
     )
 
 
+@functools.lru_cache(maxsize=8)
+def _arrow_grid(h: int, w: int, step: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Rows and columns (flat) of the arrows' grid points, the same every frame."""
+    ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
+    ys, xs = ys.ravel(), xs.ravel()
+    ys.flags.writeable = xs.flags.writeable = False  # shared by every frame
+    return ys, xs
+
+
 def _draw_arrows(img: RGB, flow: FlowField, step: int, scale: float | None, floor: float) -> float:
     """Draw the flow's arrows onto ``img`` in place; returns the scale used.
 
     Each arrow is drawn dark and wide, then in its direction's colour (a touch darker
-    than the wheel); arrows of about the same colour are drawn in one call.
+    than the wheel); arrows of about the same colour are drawn in one call. Few calls
+    with whole arrays, not a call per arrow: the video draws this on every pair.
     """
     h, w = flow.shape
-    ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
+    ys, xs = _arrow_grid(h, w, step)
     u, v = flow.dx[ys, xs], flow.dy[ys, xs]
     length = np.hypot(u, v)
     keep = length > floor
@@ -213,16 +224,19 @@ def _draw_arrows(img: RGB, flow: FlowField, step: int, scale: float | None, floo
         scale = 0.9 * step / p95 if p95 > 0 else 1.0
     x0, y0 = xs[keep].astype(np.float64), ys[keep].astype(np.float64)
     shafts, heads = _arrow_polylines(x0, y0, x0 + scale * u, y0 + scale * v)
-    half = 1 << (_SHIFT - 1)  # a dark, 2 px wide (not anti-aliased: 5× cheaper) outline
-    outline = [*((shafts + half) >> _SHIFT), *((heads + half) >> _SHIFT)]
-    cv2.polylines(img, outline, False, (0, 0, 0), 2, cv2.LINE_8)
+    # the dark, 2 px wide outline (not anti-aliased: 5× cheaper) as one path per arrow,
+    # barb, tip, barb, tip, tail: drawing tip → barb twice changes no pixel of a LINE_8 line
+    path = np.concatenate([heads, heads[:, 1:2], shafts[:, :1]], axis=1)
+    cv2.polylines(img, (path + (1 << (_SHIFT - 1))) >> _SHIFT, False, (0, 0, 0), 2, cv2.LINE_8)
     colors = flow_to_color(u, v, max_flow=float(length.max())).astype(np.int32) * 3 // 4
     q = colors // 16
-    groups = np.unique(q[:, 0] * 256 + q[:, 1] * 16 + q[:, 2], return_inverse=True)[1]
-    for g in range(int(groups.max()) + 1):
-        sel = groups == g
-        c = tuple(int(x) for x in colors[sel].mean(axis=0))
-        _polyarrows(img, shafts[sel], heads[sel], c, 1)
+    key = q[:, 0] * 256 + q[:, 1] * 16 + q[:, 2]
+    order = np.argsort(key, kind="stable")
+    key, colors, shafts, heads = key[order], colors[order], shafts[order], heads[order]
+    starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    means = np.add.reduceat(colors, starts, axis=0) // np.diff(np.r_[starts, len(key)])[:, None]
+    for a, b, c in zip(starts, [*starts[1:], len(key)], means.tolist(), strict=True):
+        _polyarrows(img, shafts[a:b], heads[a:b], tuple(c), 1)
     return scale
 
 
