@@ -29,6 +29,7 @@ import argparse
 import json
 import math
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -174,10 +175,14 @@ def accuracy(clips: dict[str, Path], method: str) -> list[tuple]:
 CHILD_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
-def timed(cmd: list[str], env: dict[str, str] | None = None) -> float:
+def timed(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
+    """Wall seconds and CPU seconds (user + system, all threads) of one process."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run(cmd, check=True, capture_output=True, env=env or CHILD_ENV)
-    return time.perf_counter() - t
+    wall = time.perf_counter() - t
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def motionflow_env(work: Path) -> Path | None:
@@ -268,19 +273,28 @@ def main() -> None:
     targets = {own: "≥ 0.6", f"{own} --no-objects": "≥ 0.6", ultra: "≥ 1.0",
                f"{ultra} --no-objects": "≥ 1.0"}  # fmt: skip
     times: dict[str, list[float]] = {k: [] for k in cmds}
+    cpu: dict[str, list[float]] = {k: [] for k in cmds}
     for k, cmd in cmds.items():
         timed(cmd, envs.get(k))  # warm the page cache and imports
     for _ in range(args.repeats):
         for k, cmd in cmds.items():
-            times[k].append(timed(cmd, envs.get(k)))
+            wall, c = timed(cmd, envs.get(k))
+            times[k].append(wall)
+            cpu[k].append(c)
     med = {k: statistics.median(v) for k, v in times.items()}
+    mcpu = {k: statistics.median(v) for k, v in cpu.items()}
     mb = med[bare]
     mo = med[own]
     print(f"\n## throughput, whole processes, median of {args.repeats} interleaved runs\n")
-    print("| command | s | pairs/s | ratio to bare loop | target |")
-    print("|---|---|---|---|---|")
+    # CPU s: what the process used on all its threads, start-up included; on a busy
+    # machine it is steadier than wall time (two cores give at most 2 CPU s a second)
+    print("| command | s | pairs/s | ratio to bare loop | target | CPU s | CPU / bare loop |")
+    print("|---|---|---|---|---|---|---|")
     for k, t in med.items():
-        print(f"| {k} | {t:.2f} | {pairs / t:.1f} | {mb / t:.2f} | {targets.get(k, '')} |")
+        print(
+            f"| {k} | {t:.2f} | {pairs / t:.1f} | {mb / t:.2f} | {targets.get(k, '')} "
+            f"| {mcpu[k]:.2f} | {mcpu[k] / mcpu[bare]:.2f} |"
+        )
     ratio = mo / med[annotated]
     print(f"\nannotated / {args.method} alone, throughput: {ratio:.2f}× (target ≥ 0.75×)")
 
@@ -290,7 +304,7 @@ def main() -> None:
     if venv is None:
         return
     mf = [str(venv / "bin" / "motionflow"), clip, "-o", str(work / "mf_out.mp4")]
-    t_mf = [timed(mf) for _ in range(max(1, args.repeats - 1))]
+    t_mf = [timed(mf)[0] for _ in range(max(1, args.repeats - 1))]
     mm = statistics.median(t_mf)
     p = subprocess.run(
         [str(venv / "bin" / "python"), "-c", MF_FLOWS, clip],
