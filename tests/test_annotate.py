@@ -231,3 +231,24 @@ def test_writer_error_in_the_thread_surfaces_once(tmp_path):
         errors.append(exc)
     wr.close()  # closed: nothing more
     assert len(errors) == 1 and str(target) in str(errors[0])
+
+
+def test_static_layer_blends_as_alpha_over_the_frame():
+    """The dial's disc is white at alpha 0.7 over the frame: inside it, away from the
+    ring and the letters, a pixel is 0.3 · frame + 0.7 · 255 (±1 for rounding), whatever
+    the frame there; outside the layer the frame is untouched."""
+    from flowdir.overlay import _dial, _dial_geometry
+
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    before = img.copy()
+    _dial(H, W).blend(img)
+    r, (cx, cy), _ = _dial_geometry(H, W)
+    ys, xs = np.mgrid[:H, :W]
+    d = np.hypot(xs - cx, ys - cy)
+    inside = (d < r - 3) & (np.abs(xs - cx) < 0.3 * r) & (np.abs(ys - cy) < 0.3 * r)
+    want = 0.3 * before[inside].astype(float) + 0.7 * 255
+    assert inside.sum() > 50
+    assert np.abs(img[inside].astype(float) - want).max() <= 1.0
+    far = d > r + 8  # beyond the disc's anti-aliased edge
+    assert np.array_equal(img[far], before[far])
