@@ -103,6 +103,14 @@ class CameraMotion:
 
 
 @functools.lru_cache(maxsize=16)
+def _sample_grid(h: int, w: int, step: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Rows and columns of cells (step//2 + step·i, step//2 + step·j), read-only."""
+    ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
+    ys.flags.writeable = xs.flags.writeable = False
+    return ys, xs
+
+
+@functools.lru_cache(maxsize=16)
 def _grid(shape: tuple[int, int], step: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     h, w = shape
     xs, ys = np.meshgrid(
@@ -180,13 +188,18 @@ def _fit_camera(
     """RANSAC fit of the global motion; (dx, dy) sample every ``pixel_step``-th pixel."""
     h, w = dx.shape
     step = max(1, int(math.sqrt(h * w / 800)))  # ~800 samples: plenty for 6–8 parameters
-    ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
-    keep = np.ones(ys.shape, bool) if mask is None else mask[ys, xs]
-    ys, xs = ys[keep], xs[keep]
+    sl = (slice(step // 2, h, step), slice(step // 2, w, step))
+    ys, xs = _sample_grid(h, w, step)
+    if mask is not None:  # the same cells, in the same order, as mask[ys, xs]
+        keep = mask[sl]
+        ys, xs = ys[keep], xs[keep]
+        gx, gy = dx[sl][keep], dy[sl][keep]
+    else:
+        ys, xs, gx, gy = ys.ravel(), xs.ravel(), dx[sl].ravel(), dy[sl].ravel()
     if xs.size < 12:
         return None
     src = np.stack([xs, ys], 1).astype(np.float32) * pixel_step
-    dst = src + np.stack([dx[ys, xs], dy[ys, xs]], 1)
+    dst = src + np.stack([gx, gy], 1)
     cv2.setRNGSeed(1234)  # RANSAC: the same field gives the same answer
     if model == "affine":
         m, inl = cv2.estimateAffine2D(
@@ -209,10 +222,12 @@ def _fit_camera(
     c = np.array([(fw - 1) / 2, (fh - 1) / 2, 1.0])
     pc = m @ c
     cdx, cdy = pc[0] / pc[2] - c[0], pc[1] / pc[2] - c[1]
+    # (Python floats: motion's one-vector path, the same float64 operations)
+    cdx, cdy = float(cdx), float(cdy)
     spd, ang, _ = motion.polar(
         cdx, cdy, dt=dt, reference=reference, units=units, noise_floor=threshold
     )
-    rot = float(motion.direction(m[0, 0], m[1, 0], units=units))
+    rot = float(motion.direction(float(m[0, 0]), float(m[1, 0]), units=units))
     return CameraMotion(
         model=model,
         matrix=m.tolist(),
@@ -449,7 +464,7 @@ def _camera_from(
         dy=dy,
         speed=math.nan,  # filled by the caller, who knows dt and the reference
         direction=math.nan,
-        rotation=float(motion.direction(m[0, 0], m[1, 0])),
+        rotation=float(motion.direction(float(m[0, 0]), float(m[1, 0]))),
         scale=float(math.sqrt(abs(np.linalg.det(m[:2, :2])))),
         inlier_fraction=math.nan,
         kind=kind,
