@@ -335,6 +335,7 @@ def track(
         alert = per_track.get(tr.id)
         if alert is None:  # confirmed now: replay what it did while tentative
             alert = per_track[tr.id] = AlertTracker(frame_expect, "frame", reference)
+            still_open[tr.id] = None
             for r in tr.history:
                 alert.update(r["t"], r["direction"], r["speed"])
         else:
@@ -343,16 +344,17 @@ def track(
         last_seen[tr.id] = tr.last_t
 
     last_seen: dict[int, float] = {}  # confirmed track id → its last matched time
-    ended: set[int] = set()  # tracks whose alert machine was closed
+    # tracks whose alert machine is not closed yet, in order (the closed ones are not
+    # looked at again: a long video's thousands of tracks cost nothing per pair)
+    still_open: dict[int, None] = dict.fromkeys(per_track)
 
     def close_ended() -> None:
         """A track that ended (finished, or merged into an older one) closes its open
         alert at its last time: only a track alive at the clip's end leaves one open."""
         alive = {tr.id for tr in stage.tracker.live}
-        for tid, alert in per_track.items():
-            if tid not in ended and tid not in alive:
-                alert.close(last_seen[tid])
-                ended.add(tid)
+        for tid in [t for t in still_open if t not in alive]:
+            per_track[tid].close(last_seen[tid])
+            del still_open[tid]
 
     moving_at: dict[int, bool] = {}  # the gate's verdict per pair index
     chosen: dict[int, tuple[Any, ...]] = {}  # the reading kept per pair index
