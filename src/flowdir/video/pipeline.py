@@ -384,8 +384,9 @@ def track(
 
     def finish(job: tuple[Any, ...], nxt: tuple[Any, ...] | None) -> PairResult:
         index, prev, cur, fut = job
-        flow = fut.result()[0]
-        (stats, per_region), evidence, objs, flux, _ = choose(index, fut.result())
+        result = fut.result()
+        flow = result[0]
+        (stats, per_region), evidence, objs, flux, cam = choose(index, result)
         # Persistence keeps motion that the pair before confirms; the next pair's
         # verdict confirms this one too, so the first pair of a motion is not lost.
         moving = gate_at(index, evidence)
@@ -393,7 +394,7 @@ def track(
             moving = gate_at(nxt[0], choose(nxt[0], nxt[3].result())[1]) or moving
         # a moving camera moves the whole picture: the pair is not still, even when
         # nothing moves against the background (objects and the gate see that part)
-        still = not (moving or _camera_moves(choose(index, fut.result())[4]))
+        still = not (moving or _camera_moves(cam))
         dt = cur.t - prev.t
         if still:
             stats = stats.still()
