@@ -2,7 +2,7 @@
 
 The camera is a fake ``cv2.VideoCapture`` put where :class:`flowdir.video.sources.CameraSource`
 opens one, so the run is what ``flowdir video 0 --method fast [--annotate preview.mp4]``
-does (``analyze_video`` on camera 0, the same options, ``keep_rows=False`` as the CLI),
+does (``analyze_video`` on camera 0, the same options; rows kept, to read their Δt),
 from the camera source's wall-clock timestamps and prefetch thread to the encoder.
 
 The fake camera captures synthetic frames (a textured disc going back and forth over a
@@ -13,11 +13,14 @@ and a late reader gets the oldest frames waiting (so lag builds up to the buffer
 frames are lost). ``read()`` waits for the next capture when nothing is waiting.
 
 Per run it reports: pairs/s achieved over the camera's time, frames dropped by the
-driver, the lag of each pair (the time its result, drawn and queued for the encoder
-when annotating, is out, minus the capture time of the pair's second frame: median,
-95th percentile, max, and the median over the last quarter against the first, to see
-it grow), and the process CPU per pair with the pairs/s two cores could give at that
-CPU (``2 / CPU per pair``, a ceiling independent of the wall clock). The same camera
+driver, the error of each pair's Δt (the camera source stamps a frame when it reads it,
+not when it was captured: frames read back to back out of the driver's buffers get
+Δt ≈ 0 where 33 ms or more went by), the lag of each pair (the time its result, drawn
+and queued for the encoder when annotating, is out, minus the capture time of the
+pair's second frame: median, 95th percentile, max, and the median over the last
+quarter against the first, to see it grow), and the process CPU per pair with the
+pairs/s two cores could give at that CPU (``2 / CPU per pair``, a ceiling independent
+of the wall clock). The same camera
 unpaced (each read returns the next frame at once, nothing dropped) is run in the same
 process as the baseline: its pairs/s over the target rate is the headroom. The machine is
 shared: the load average is printed beside the table.
@@ -127,11 +130,10 @@ def run(
     sources._quiet_capture = lambda spec: cam  # CameraSource opens this one
     try:
         c0 = time.process_time()
-        analyze_video(
+        res = analyze_video(
             0,
             method=method,
             annotate=annotate,
-            keep_rows=False,
             progress=lambda done, total: out_at.append(time.monotonic()),
         )
         cpu = time.process_time() - c0
@@ -141,6 +143,10 @@ def run(
     # pair i is frames i and i + 1 as read (camera times only increase: none skipped)
     lag = [out_at[i] - cam.delivered[i + 1] for i in range(n)]
     span = cam.delivered[n] - cam.delivered[0] if paced else out_at[-1] - cam.delivered[0]
+    # the camera source stamps a frame when it is read: against its capture time
+    dts = [r["dt"] for r in res.rows if r["scope"] == "frame"]
+    true_dt = np.diff(cam.delivered[: n + 1])
+    dt_err = np.abs(np.asarray(dts[:n]) - true_dt[: len(dts)]) * 1e3 if paced else np.zeros(1)
     q = max(1, n // 4)
     return {
         "pairs": n,
@@ -151,6 +157,8 @@ def run(
         "lag_max": max(lag),
         "lag_first": statistics.median(lag[:q]),
         "lag_last": statistics.median(lag[-q:]),
+        "dt_err_med": float(np.median(dt_err)),
+        "dt_err_max": float(dt_err.max()),
         "cpu_ms": cpu / n * 1e3,
         "ceiling": 2.0 / (cpu / n),
     }
@@ -190,17 +198,19 @@ def main() -> None:
     )
     print(
         "| run | pairs | pairs/s | dropped frames | lag median s | lag p95 s | lag max s "
-        "| lag first ¼ → last ¼ s | CPU ms/pair | 2 cores / CPU, pairs/s |"
+        "| lag first ¼ → last ¼ s | Δt error median / max ms | CPU ms/pair "
+        "| 2 cores / CPU, pairs/s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for k, rs in rows.items():
         for r in rs:
             lagged = k.startswith("paced")
             lag = (
                 f"{r['lag_med']:.3f} | {r['lag_p95']:.3f} | {r['lag_max']:.3f} | "
-                f"{r['lag_first']:.3f} → {r['lag_last']:.3f}"
+                f"{r['lag_first']:.3f} → {r['lag_last']:.3f} | "
+                f"{r['dt_err_med']:.1f} / {r['dt_err_max']:.1f}"
                 if lagged
-                else " | | | "
+                else " | | | | "
             )
             print(
                 f"| {k} | {r['pairs']} | {r['pairs_s']:.1f} | {r['dropped']} | {lag} "
