@@ -454,6 +454,22 @@ def test_presets_find_large_shifts(preset: str, shift: tuple[float, float]) -> N
     assert float(err.mean()) < 0.5 and float(np.median(err)) < 0.05
 
 
+@pytest.mark.parametrize("magnitude", [96.0, 128.0])
+def test_fast_finds_large_shifts_in_every_direction(magnitude: float) -> None:
+    # Not only along the axes: the dominant shift that seeds the large-displacement
+    # stage was found by one phase-correlation peak, and fast lost diagonal shifts of
+    # 88 px ((88, -35.2)) while (96, 0) passed. Another texture than the reach test's.
+    a = evaluate.texture((480, 640), seed=13)
+    ys, xs = np.mgrid[0:480, 0:640]
+    inner = (xs >= 16) & (xs < 624) & (ys >= 16) & (ys < 464)
+    for angle in range(15, 360, 45):
+        dx, dy = magnitude * np.cos(np.radians(angle)), -magnitude * np.sin(np.radians(angle))
+        f = estimate(a, evaluate.fourier_shift(a, dx, dy), method="fast")
+        keep = inner & (xs + dx >= 0) & (xs + dx <= 639) & (ys + dy >= 0) & (ys + dy <= 479)
+        err = np.hypot(f.dx - dx, f.dy - dy)[keep]
+        assert float(err.mean()) < 0.5, (angle, float(err.mean()))
+
+
 def test_pipeline_rejects_an_unknown_estimator() -> None:
     from flowdir.estimators.presets import pipeline
 

@@ -85,3 +85,28 @@ def test_unresolved_shares_is_both_checks_from_one_sampling() -> None:
     # lies beyond the last whole 64 px cell); no flow fails every cell of this texture
     assert large.unresolved_shares(a, b, found)[1] == 0.0
     assert large.unresolved_shares(a, b, np.zeros_like(found))[1] == 1.0
+
+
+@pytest.mark.parametrize("magnitude", [96.0, 128.0])
+def test_dominant_shift_finds_a_large_shift_in_every_direction(magnitude: float) -> None:
+    # On reduced copies of a textured frame, cv2.phaseCorrelate's highest peak was often
+    # a spurious one near zero (a (83, -48) px shift read (-11, -16) at 1/8 size): the
+    # checked candidates must find the true shift in all 12 directions.
+    from flowdir.estimators._shift import dominant_shift
+
+    a = evaluate.texture((480, 640), seed=11)
+    ra = large._reduce(np.clip(np.round(a), 0, 255).astype(np.uint8), 3)
+    for angle in range(0, 360, 30):
+        dx, dy = magnitude * np.cos(np.radians(angle)), -magnitude * np.sin(np.radians(angle))
+        b = np.clip(np.round(evaluate.fourier_shift(a, dx, dy)), 0, 255).astype(np.uint8)
+        gx, gy, ncc = dominant_shift(ra, large._reduce(b, 3))
+        assert np.hypot(gx * 8 - dx, gy * 8 - dy) < 12, (angle, gx * 8, gy * 8)
+        assert ncc > 0.5
+
+
+def test_dominant_shift_of_identical_frames_is_zero() -> None:
+    from flowdir.estimators._shift import dominant_shift
+
+    a = large._reduce(evaluate.texture((240, 320), seed=2).astype(np.uint8), 2)
+    dx, dy, ncc = dominant_shift(a, a)
+    assert abs(dx) < 0.5 and abs(dy) < 0.5 and ncc > 0.99

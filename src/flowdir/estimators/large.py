@@ -6,8 +6,9 @@ the presets failed at whole-frame shifts of 32 px (fast, balanced) and 48 px
 (accurate), and on MPI-Sintel pairs with 100+ px motion they lost to raw OpenCV.
 
 :func:`large_displacement` builds an initial flow from pieces that do not depend on a
-fine pyramid: the frames' dominant shift by phase correlation on reduced copies
-(:func:`cv2.phaseCorrelate`, unlimited reach for a camera pan), DIS seeded with it on
+fine pyramid: the frames' dominant shift on reduced copies (phase-correlation peaks
+and template matches, each checked: :func:`~flowdir.estimators._shift.dominant_shift`;
+a camera pan's reach ends only where the frames stop overlapping), DIS seeded with it on
 copies reduced 2**levels times (where a 100 px motion is a few px), and optionally
 sparse SIFT matches and the forward–backward-consistent coarse vectors turned into a
 dense field by edge-aware interpolation (OpenCV ximgproc's EdgeAwareInterpolator, the
@@ -28,6 +29,7 @@ from numpy.typing import NDArray
 
 from ..motion import FlowdirError
 from . import opencv
+from ._shift import dominant_shift
 from .opencv import Flow, cached, call_opencv
 
 __all__ = [
@@ -52,14 +54,6 @@ def _resize_flow(flow: Flow, shape: tuple[int, int]) -> Flow:
     out[..., 0] *= w / flow.shape[1]
     out[..., 1] *= h / flow.shape[0]
     return out
-
-
-def _global_shift(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> tuple[float, float, float]:
-    """Dominant translation a → b by phase correlation (px of a), and its peak response."""
-    fa, fb = np.float32(a), np.float32(b)
-    win = cached(("hann", a.shape), lambda: cv2.createHanningWindow(a.shape[::-1], cv2.CV_32F))
-    (dx, dy), response = call_opencv("phase correlation", lambda: cv2.phaseCorrelate(fa, fb, win))
-    return float(dx), float(dy), float(response)
 
 
 def _sift_matches(
@@ -131,8 +125,9 @@ def large_displacement(
     preset : {"ultrafast", "fast", "medium"}
         The DIS preset on the reduced copies.
     global_levels : int
-        Phase correlation of copies reduced ``2**global_levels`` times gives the frames'
-        dominant shift; DIS starts from it (its patches keep it only where it matches).
+        Copies reduced ``2**global_levels`` times give the frames' dominant shift
+        (:func:`~flowdir.estimators._shift.dominant_shift`); DIS starts from it (its
+        patches keep it only where it matches).
         Negative: no global shift.
     interpolate : bool
         Densify sparse matches by edge-aware interpolation (EpicFlow's scheme) instead
@@ -172,7 +167,7 @@ def large_displacement(
     seed = None
     if global_levels >= 0:
         ga, gb = _reduce(frame0, global_levels), _reduce(frame1, global_levels)
-        dx, dy, _ = _global_shift(ga, gb)
+        dx, dy, _ = dominant_shift(ga, gb)
         s = 2.0 ** (global_levels - levels)
         seed = np.empty((*a.shape, 2), np.float32)
         seed[..., 0], seed[..., 1] = dx * s, dy * s
