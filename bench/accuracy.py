@@ -47,7 +47,10 @@ TARGETS = {
 LARGE_TARGETS = {"fast": ("dis-fast", 1.0), "balanced": ("dis-medium", 1.0),
                  "accurate": ("deepflow", 0.8)}  # fmt: skip
 PAIR_TOLERANCE = 1.10  # no pair more than 10% worse than the raw counterpart
-REACH_SHIFTS = (16, 24, 32, 48, 64, 96, 128, 160, 192, 256)
+REACH_SHIFTS = (16, 24, 32, 48, 64, 96, 128, 160, 192)
+# directions of the reach's shifts, degrees counter-clockwise from +x on screen: every
+# 45° from 15°, so no shift is along an axis and every octant is tried
+REACH_ANGLES = tuple(range(15, 360, 45))
 MEASURED_FILE = Path(__file__).resolve().parents[1] / "src/flowdir/estimators/_measured.py"
 
 
@@ -91,24 +94,27 @@ def check_large_targets(summaries: list[evaluate.Summary]) -> list[str]:
 
 
 def reach(method: str, shifts: tuple[int, ...] = REACH_SHIFTS) -> float:
-    """Largest whole-frame shift (px) of a 640×480 texture found with mean EPE < 0.5 px.
+    """Largest whole-frame shift (px) of a 640×480 texture found with mean EPE < 0.5 px
+    in every one of :data:`REACH_ANGLES` directions.
 
-    Shifts go up one by one, along (1, −0.4) (so (48, −19.2) px); the first failure
-    ends the search. EPE counts the pixels at least 16 px inside the frame whose true
-    match is in frame1 too (the Fourier shift wraps around; a real shift would not).
+    Magnitudes go up one by one; the first one missed in any direction ends the search
+    (a reach along one axis only hid diagonal failures: fast found (96, 0) but not
+    (88, −35.2) until the stage's seed was checked among several candidates). EPE
+    counts the pixels at least 16 px inside the frame whose true match is in frame1
+    too (the Fourier shift wraps around; a real shift would not).
     """
     a = evaluate.texture((480, 640), seed=8)
+    ys, xs = np.mgrid[0:480, 0:640]
+    inner = (xs >= 16) & (xs < 624) & (ys >= 16) & (ys < 464)
     best = 0.0
     for s in shifts:
-        dx, dy = float(s), -0.4 * s
-        f = estimators.estimate(a, evaluate.fourier_shift(a, dx, dy), method=method)
-        ys, xs = np.mgrid[0:480, 0:640]
-        inner = (xs >= 16) & (xs < 624) & (ys >= 16) & (ys < 464)
-        lands = (xs + dx >= 0) & (xs + dx <= 639) & (ys + dy >= 0) & (ys + dy <= 479)
-        keep = inner & lands
-        epe = float(np.hypot(f.dx - dx, f.dy - dy)[keep].mean())
-        if epe >= 0.5:
-            break
+        for angle in REACH_ANGLES:
+            dx, dy = s * np.cos(np.radians(angle)), -s * np.sin(np.radians(angle))
+            f = estimators.estimate(a, evaluate.fourier_shift(a, dx, dy), method=method)
+            lands = (xs + dx >= 0) & (xs + dx <= 639) & (ys + dy >= 0) & (ys + dy <= 479)
+            epe = float(np.hypot(f.dx - dx, f.dy - dy)[inner & lands].mean())
+            if epe >= 0.5:
+                return best
         best = float(s)
     return best
 
@@ -150,7 +156,7 @@ def write_measured(
         "#: name -> (mean EPE px, mean AE °, median ms per pair) on the 8 Middlebury pairs\n"
         f"MEASURED: dict[str, tuple[float, float, float]] = {{\n{rows}\n}}\n\n"
         "#: name -> largest whole-frame shift (px) of a 640×480 texture found with\n"
-        "#: mean EPE < 0.5 px (bench/accuracy.py's reach)\n"
+        "#: mean EPE < 0.5 px in all 8 directions tried (bench/accuracy.py's reach)\n"
         "MEASURED_REACH: dict[str, float] = {\n"
         + "".join(f"    {json.dumps(k)}: {v:.0f},\n" for k, v in reaches.items())
         + "}\n",
