@@ -312,6 +312,25 @@ def test_crossing_against_the_tracks_travel_does_not_count():
     assert c.counts("V") == (1, 0)
 
 
+def test_track_confirmed_at_the_line_counts_from_where_it_was_first_seen():
+    """A track first seen at x = 215.6 (right of V) that is handed to the counter only
+    when it is within the 1 px margin (x = 200.7, confirmed there) and goes on left:
+    it started on the right, so its crossing heading 180° counts."""
+    from flowdir.objects.tracks import Track
+
+    c = LineCounter([CountingLine("V", 200, 0, 200, 239)], settle=2)
+    tr = Track(_det(215.6 - 10, 90, 20, 20, -100.0, 0.0), 0.0, 10, "right-ccw")
+    for k, x in enumerate([210.6, 205.6, 200.7], start=1):  # tentative: not counted yet
+        tr.correct(_det(x - 10, 90, 20, 20, -100.0, 0.0), k * 0.05, 0.05)
+    tr.id = 1
+    for k, x in enumerate([200.7, 195.7, 190.7, 185.7, 180.7], start=3):
+        if k > 3:
+            tr.correct(_det(x - 10, 90, 20, 20, -100.0, 0.0), k * 0.05, 0.05)
+        tr.kf.statePost[0, 0] = x  # the centroid, as measured
+        c.update([tr], t=k * 0.05)
+    assert c.counts("V") == (0, 1)
+
+
 def test_crossing_waits_until_the_track_has_travelled():
     """A track first seen just before the line counts its crossing once it has gone far
     enough, even though it was already on the far side then."""

@@ -9,10 +9,11 @@ heading 1 its opposite. A vertical line drawn downwards counts 0° and 180°
 :class:`LineCounter` counts tracks (:mod:`flowdir.objects.tracks`) whose centroid
 path crosses the segment, each track at most once per heading; a crossing counts
 once the track has stayed ``settle`` updates on the far side, so jitter back and
-forth at the line counts nothing extra. A crossing counts only when it goes the
-way the track travels over its life (its displacement since it was first seen and
-the mean of its flow velocities both point across the line that way): a limb that
-swings back, or a centroid that jumps back when a box grows, counts nothing.
+forth at the line counts nothing extra; a track starts on the side where it was first
+seen (``history[0]``), so one confirmed at the line still counts. A crossing counts
+only when it goes the way the track travels over its life (its displacement since
+it was first seen and the mean of its flow velocities both point across the line
+that way): a limb that swings back, or a centroid that jumps back when a box grows, counts nothing.
 Tracks merged as fragments of one body (:meth:`LineCounter.alias`) count once, and
 so do tracks that are one body where they cross: a track whose box, when its path
 meets the segment or when its crossing would count, mostly covers or lies mostly
@@ -298,7 +299,9 @@ class LineCounter:
             pos = (float(pos[0]), float(pos[1]))
             travel = _travel(item, pos)
             for ln in self.lines:
-                st = self._state.setdefault((ln.name, tid), _Side())
+                st = self._state.get((ln.name, tid))
+                if st is None:
+                    st = self._state[(ln.name, tid)] = self._start(ln, item)
                 d = float(ln.side(*pos))
                 s = 0.0 if abs(d) <= self.margin else math.copysign(1.0, d)
                 if st.last is not None and st.settled != 0.0:
@@ -344,6 +347,21 @@ class LineCounter:
                     st.pending, st.cross_time, st.bodies = 0, None, frozenset()
                 st.last, st.last_t = pos, t
         return new
+
+    def _start(self, ln: CountingLine, item: Any) -> _Side:
+        """A track new to the counter starts on the side where it was *first seen*
+        (``history[0]``), not where it is now: a track confirmed within ``margin`` of
+        the line would otherwise settle on the far side and never count the crossing
+        its history made."""
+        st = _Side()
+        hist = getattr(item, "history", None)
+        if hist:
+            h0 = hist[0]
+            d = float(ln.side(h0["x"], h0["y"]))
+            if abs(d) > self.margin:
+                st.settled = math.copysign(1.0, d)
+                st.last, st.last_t = (float(h0["x"]), float(h0["y"])), float(h0["t"])
+        return st
 
     def _bodies(self, item: Any, tid: int, boxes: list[tuple[int, Any]]) -> frozenset[int]:
         """Root ids of the other tracks of this pair whose box is one body with
