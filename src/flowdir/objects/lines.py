@@ -301,7 +301,7 @@ class LineCounter:
             for ln in self.lines:
                 st = self._state.get((ln.name, tid))
                 if st is None:
-                    st = self._state[(ln.name, tid)] = self._start(ln, item)
+                    st = self._state[(ln.name, tid)] = self._start(ln, item, t)
                 d = float(ln.side(*pos))
                 s = 0.0 if abs(d) <= self.margin else math.copysign(1.0, d)
                 if st.last is not None and st.settled != 0.0:
@@ -348,7 +348,7 @@ class LineCounter:
                 st.last, st.last_t = pos, t
         return new
 
-    def _start(self, ln: CountingLine, item: Any) -> _Side:
+    def _start(self, ln: CountingLine, item: Any, t: float) -> _Side:
         """A track new to the counter starts on the side where it was *first seen*
         (``history[0]``), not where it is now: a track confirmed within ``margin`` of
         the line would otherwise settle on the far side and never count the crossing
@@ -360,7 +360,7 @@ class LineCounter:
             d = float(ln.side(h0["x"], h0["y"]))
             if abs(d) > self.margin:
                 st.settled = math.copysign(1.0, d)
-                st.last, st.last_t = (float(h0["x"]), float(h0["y"])), float(h0["t"])
+                st.last, st.last_t = (float(h0["x"]), float(h0["y"])), float(h0.get("t", t))
         return st
 
     def _bodies(self, item: Any, tid: int, boxes: list[tuple[int, Any]]) -> frozenset[int]:
