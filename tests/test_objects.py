@@ -426,3 +426,117 @@ def test_match_is_the_least_cost_partial_matching():
         assert all(cost[r, c] < 1.0 for r, c in zip(rows, cols, strict=True))
         total = cost[rows, cols].sum() + (nr + nc - 2 * len(rows)) * 0.5
         assert total == pytest.approx(_best_total(cost), abs=1e-9)
+
+
+def _path_scene(kind):
+    """One 30×30 textured square that turns (4 px/frame right, then a steady 90° turn
+    to down over frames 12–32) or accelerates (2 → 6 px/frame over frames 12–24), and
+    its true velocity per pair (px/s)."""
+    import math
+    from dataclasses import dataclass
+
+    from flowdir.objects.synthetic import SceneObject
+
+    @dataclass(frozen=True)
+    class OnPath(SceneObject):
+        def centre(self, k):
+            if kind == "turn":
+                sp, k0, k1 = 4.0, 12, 32
+                r = sp * (k1 - k0) / (math.pi / 2)
+                if k <= k0:
+                    return self.x0 + sp * k, self.y0
+                if k <= k1:
+                    a = (k - k0) / (k1 - k0) * math.pi / 2
+                    return self.x0 + sp * k0 + r * math.sin(a), self.y0 + r * (1 - math.cos(a))
+                return self.x0 + sp * k0 + r, self.y0 + r + sp * (k - k1)
+            k0, k1, v0, v1 = 12, 24, 2.0, 6.0
+            u = min(max(k - k0, 0), k1 - k0)
+            acc = (v1 - v0) / (k1 - k0)
+            return self.x0 + v0 * min(k, k0) + v0 * u + acc * u * u / 2 + v1 * max(k - k1, 0), (
+                self.y0
+            )
+
+    y0 = 50.0 if kind == "turn" else 120.0
+    o = OnPath(1, "rect", 30, 30, 40.0 if kind == "turn" else 30.0, y0, 4.0, 0.0, 11, 80.0)
+    scene = ObjectScene((240, 320), 44, 25.0, (o,), 0)
+
+    def truth(k):
+        (xa, ya), (xb, yb) = o.centre(k), o.centre(k + 1)
+        return (xb - xa) * scene.fps, (yb - ya) * scene.fps, o.centre(k)
+
+    return scene, truth
+
+
+# CRF 35 biases a 2 px/frame object's flow speed low by ~10 % (the flow's accuracy, not
+# the rows' smoothing, which is what the acceleration test is about): CRF 23 there
+CRF_PATH = {"turn": 35, "accelerate": 23}
+
+
+@pytest.fixture(scope="module")
+def path_rows(tmp_path_factory):
+    """Per kind: pair → (row, true vx, vy) from the object rows (H.264 at CRF_PATH)."""
+    import math
+
+    from flowdir.objects.stage import ObjectStage
+
+    tmp = tmp_path_factory.mktemp("paths")
+    out = {}
+    for kind in ("turn", "accelerate"):
+        scene, truth = _path_scene(kind)
+        gray, times = read_gray(scene.write(tmp / f"{kind}.mp4", crf=CRF_PATH[kind]))
+        stage = ObjectStage([])
+        got = {}
+        for k in range(len(gray) - 1):
+            flow = estimate(gray[k], gray[k + 1], method="fast", dt=times[k + 1] - times[k])
+            live, cr = stage.update(
+                segment(flow, frames=(gray[k], gray[k + 1])), t=times[k], dt=1 / scene.fps
+            )
+            rows = stage.rows(live, cr, t=times[k], pair=k, frame=k)
+            vx, vy, (cx, cy) = truth(k)
+            if rows:
+                r = min(rows, key=lambda r: math.hypot(r["cx"] - cx, r["cy"] - cy))
+                got[k] = (r, vx, vy)
+        out[kind] = got
+    return out
+
+
+def _errs(got, pairs, reference="right-ccw"):
+    """|direction error| (deg) and |speed error| (share) of the rows at ``pairs``."""
+    import math
+
+    from flowdir.motion import direction
+
+    d = [
+        abs(float(angle_difference(got[k][0]["direction_deg"], float(direction(vx, vy)))))
+        for k in pairs
+        if k in got
+        for vx, vy in [got[k][1:]]
+    ]
+    s = [abs(got[k][0]["speed"] / math.hypot(*got[k][1:]) - 1) for k in pairs if k in got]
+    assert len(d) >= 0.8 * len(pairs), f"rows at {sorted(set(pairs) & set(got))} of {pairs}"
+    return np.array(d), np.array(s)
+
+
+def test_row_velocity_follows_a_turn(path_rows):
+    """A row's velocity is the track's over its last 0.3 s (CRF 35): straight, it is
+    within 2° / 3 %; in a steady 112°/s turn it lags by ~2 pairs (median ≤ 10°; a plain
+    0.3 s mean lags 4 pairs: 15.9°, fails), and 4 pairs after the turn ends it is
+    within 2° again."""
+    got = path_rows["turn"]
+    d, s = _errs(got, range(4, 12))
+    assert np.median(d) <= 2 and np.median(s) <= 0.03, (d, s)
+    d, _ = _errs(got, range(14, 32))
+    assert np.median(d) <= 10 and d.max() <= 15, d
+    d, s = _errs(got, range(36, 43))
+    assert d.max() <= 2 and np.median(s) <= 0.03, (d, s)
+    assert all(r["pair_speed"] > 0 and r["pairs_averaged"] >= 1 for r, *_ in got.values())
+
+
+def test_row_speed_follows_an_acceleration(path_rows):
+    """2 → 6 px/frame over 0.48 s (CRF 23): before it and from 2 pairs (0.08 s) after
+    it ends, the rows' speed is within 3 % (median) and 5 % (every row) of the truth
+    (a plain 0.3 s mean is still 6 % slow then: fails)."""
+    got = path_rows["accelerate"]
+    for pairs in (range(4, 12), range(26, 43)):
+        d, s = _errs(got, pairs)
+        assert np.median(s) <= 0.03 and s.max() <= 0.05 and np.median(d) <= 2, (pairs, d, s)

@@ -123,15 +123,7 @@ def test_line_outside_the_frame_is_refused_before_the_work(clips):
     [
         18,
         23,
-        pytest.param(
-            35,
-            marks=pytest.mark.xfail(
-                reason="CRF 35: object 3's median direction error 2.09° (> 2°), object 4's "
-                "speed 6.6 %: one pair's displacement of the decoded objects is off by "
-                "~0.2 px (segment(before=...) gives 1.3°, 5.1 %; the pipeline does not "
-                "pass the frame before yet)"
-            ),
-        ),
+        35,
     ],
 )
 def test_objects_rows_directions_speeds_counts(tmp_path, clips, crf):
@@ -147,8 +139,10 @@ def test_objects_rows_directions_speeds_counts(tmp_path, clips, crf):
     assert set(med) == {1, 2, 3, 4}, "every object has rows"
     for i in med:
         assert med[i] <= 2.0, f"object {i}: median direction error {med[i]:.2f}°"
-        # CRF 35 quantises the slow object 4 (1.5 px/frame): a bias of a few %
-        # CRF 35 blurs the motion: per-row speeds within 8 % there (reported as a gap)
+        # rows carry the track's velocity over its last 0.3 s, which averages out the
+        # encoder's per-frame jitter (directions 0.75° worst at CRF 35); what is left at
+        # CRF 35 is the one-pair flow's bias on the slow objects 3 and 4 (1.5-3 px/frame
+        # read ~5 % slow; segment(before=...) halves it), so 8 % there (a known gap)
         assert spd[i] <= (0.08 if crf == 35 else 0.03), f"object {i}: {spd[i]:.1%}"
     assert switches <= 1.0
     assert s["lines"] == [

@@ -28,12 +28,20 @@ __all__ = ["COUNT_COLUMNS", "OBJECT_COLUMNS", "ObjectStage", "to_source", "trave
 
 #: One row per confirmed track's detection per pair (``--objects FILE``). ``frame`` is
 #: the 0-based index of the pair's first frame; x, y, w, h the box (top-left, size),
-#: cx, cy the centroid, area px², vx, vy px/s (y down), all in source pixels;
+#: cx, cy the centroid, area px², all in source pixels, of this pair's detection.
+#: ``vx``, ``vy`` (px/s, y down), ``speed`` (px/s), ``direction_deg`` (the reference)
+#: and their 1σ standard errors ``speed_sigma``, ``direction_sigma_deg`` are the
+#: object's velocity *now*: its track's flow velocities averaged over the last
+#: :data:`~flowdir.objects.tracks.RECENT_S` s (0.3 s; outlier pairs and the older
+#: pairs of a turn or an acceleration left out, :meth:`Track.recent_velocity`), which
+#: averages out the encoder's per-frame jitter of the object's position;
+#: ``pairs_averaged`` says over how many pairs. ``pair_speed`` (px/s) and
+#: ``pair_direction_deg`` are this pair's own flow velocity, instantaneous and noisier.
 #: ``crossed`` the lines this track's crossing was counted on at this pair (";"-joined).
 OBJECT_COLUMNS = (
     "t", "frame", "pair", "id", "x", "y", "w", "h", "cx", "cy", "area", "vx", "vy",
     "direction_deg", "direction_sigma_deg", "speed", "speed_sigma", "speed_unit",
-    "reference", "crossed",
+    "pairs_averaged", "pair_direction_deg", "pair_speed", "reference", "crossed",
 )  # fmt: skip
 
 #: One row per line, heading and time bin (``--counts FILE``): crossings counted in
@@ -154,6 +162,7 @@ class ObjectStage:
         out = []
         for tr in live:
             o = tr.last
+            v = tr.recent_velocity()
             x, y, w, h = o.box
             out.append(
                 {
@@ -168,13 +177,16 @@ class ObjectStage:
                     "cx": o.centroid[0],
                     "cy": o.centroid[1],
                     "area": o.area,
-                    "vx": o.vx,
-                    "vy": o.vy,
-                    "direction_deg": _num(o.direction),
-                    "direction_sigma_deg": _num(o.direction_std),
-                    "speed": o.speed,
-                    "speed_sigma": _num(o.speed_std),
+                    "vx": v.vx,
+                    "vy": v.vy,
+                    "direction_deg": _num(v.direction),
+                    "direction_sigma_deg": _num(v.direction_sigma),
+                    "speed": v.speed,
+                    "speed_sigma": _num(v.speed_sigma),
                     "speed_unit": speed_unit,
+                    "pairs_averaged": v.pairs,
+                    "pair_direction_deg": _num(o.direction),
+                    "pair_speed": o.speed,
                     "reference": self.reference,
                     "crossed": ";".join(dict.fromkeys(crossed.get(tr.id, []))),
                 }

@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -47,9 +47,25 @@ from .. import circular, motion
 from ..motion import FlowdirError
 from .segment import MovingObject, agree, merge
 
-__all__ = ["Track", "Tracker", "match", "one_body"]
+__all__ = ["RECENT_S", "Recent", "Track", "Tracker", "match", "one_body"]
 
 _BIG = 1e6
+#: Seconds of a track's recent pairs averaged into its velocity (:meth:`Track.recent_velocity`)
+RECENT_S = 0.3
+
+
+class Recent(NamedTuple):
+    """A track's recent velocity (:meth:`Track.recent_velocity`)."""
+
+    vx: float
+    vy: float
+    speed: float
+    direction: float
+    speed_sigma: float
+    direction_sigma: float
+    pairs: int
+
+
 #: The cost of a match no better than none: a detection at the gate's edge that does
 #: not overlap the track's box costs 1. Leaving a track and a detection unmatched costs
 #: this together (half each), so the assignment never pairs a track with a poor
@@ -188,6 +204,66 @@ class Track:
     def speed(self) -> float:
         """Median of the per-pair flow speeds, px/s."""
         return float(np.median([r["speed"] for r in self.history]))
+
+    def recent_velocity(
+        self, window: float = RECENT_S, *, tol: float = 0.1, floor_px: float = 0.25
+    ) -> Recent:
+        """The object's velocity now: the mean of its per-pair flow velocities over the
+        last ``window`` seconds, robust to outliers and to turns.
+
+        One pair's flow velocity carries the encoder's jitter of the object's position
+        (0.2–0.3 px per frame at CRF 35: 5 % of a 1.5 px/frame object); summed over n
+        pairs the displacements telescope, so the mean's error falls as 1/n. Pairs
+        whose velocity differs from the newest pairs' (the component-wise median of
+        the last three) by more than ``tol`` of its speed plus ``floor_px`` px per
+        pair, or by more than three times the pairs' noise (estimated from successive
+        differences) where that is larger, are left out: an outlier pair, and the
+        older pairs of a turn or an acceleration, so that the mean follows a real
+        change within a few pairs instead of lagging half the window.
+
+        Parameters
+        ----------
+        window : float
+            Seconds back from the latest matched pair (0.3: 8 pairs at 25 fps).
+        tol : float
+            Relative velocity difference (share of the speed) a pair may have.
+        floor_px : float
+            Absolute difference allowed on top, px per pair (the flow's noise).
+
+        Returns
+        -------
+        Recent
+            ``vx``, ``vy`` (px/s, image axes, y down), ``speed`` (px/s),
+            ``direction`` (deg, the track's reference), their 1σ standard errors
+            ``speed_sigma`` (px/s) and ``direction_sigma`` (deg) from the kept
+            pairs' scatter (with one pair: the detection's own), and ``pairs`` kept.
+        """
+        last_t = self.history[-1]["t"]
+        h = [r for r in self.history if r["t"] >= last_t - window - 1e-9]
+        v = np.array([[r["vx"], r["vy"]] for r in h], float)
+        t = np.array([r["t"] for r in h], float)
+        ref = np.median(v[-3:], axis=0)
+        dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+        lim = tol * math.hypot(*ref) + (floor_px / dt if dt > 0 else 0.0)
+        if len(v) >= 3:  # never tighter than 3σ of the pairs' own noise, from successive
+            # differences (a turn or an acceleration barely changes one pair to the next);
+            # the median |Δv| of 2-D noise of σ per axis is 1.665 σ
+            lim = max(lim, 3.0 * float(np.median(np.hypot(*np.diff(v, axis=0).T))) / 1.665)
+        keep = np.hypot(*(v - ref).T) <= lim
+        keep[-1] |= not keep.any()  # never empty: the newest pair then
+        v = v[keep]
+        vx, vy = (float(c) for c in v.mean(axis=0))
+        sp = math.hypot(vx, vy)
+        n = len(v)
+        if n >= 2 and sp > 0:
+            u = np.array([vx, vy]) / sp
+            along, across = v @ u, v @ np.array([-u[1], u[0]])
+            s_sp = float(np.std(along, ddof=1)) / math.sqrt(n)
+            s_dir = math.degrees(math.atan2(float(np.std(across, ddof=1)) / math.sqrt(n), sp))
+        else:
+            s_sp, s_dir = self.last.speed_se, self.last.direction_se
+        d = float(motion.direction(vx, vy, reference=self.reference)) if sp > 0 else math.nan
+        return Recent(vx, vy, sp, d, s_sp, s_dir, n)
 
     def trajectory_velocity(self) -> tuple[float, float]:
         """Least-squares slope of the measured centroids over time (vx, vy), px/s.
