@@ -390,8 +390,10 @@ def modes(
     sep = math.radians(min_separation)
 
     def assign(cs: list[float]) -> NDArray[np.int64]:
-        d = np.abs(np.angle(np.exp(1j * (theta[:, None] - np.asarray(cs)[None, :]))))
-        return np.argmin(d, axis=1)
+        # the circular distance by one subtraction (theta and the centres are in
+        # [0, 2π)): half the cost of complex exponentials on a video pair's samples
+        d = np.abs(theta[:, None] - np.asarray(cs)[None, :])
+        return np.argmin(np.minimum(d, 2 * np.pi - d), axis=1)
 
     while True:
         lab = assign(centers)

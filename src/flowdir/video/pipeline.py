@@ -432,8 +432,12 @@ def track(
     # whole pairs side by side use the cores better; results are taken in order.
     n_workers = max(1, int(workers if workers is not None else (os.cpu_count() or 1)))
 
-    def bundle(flow: FlowField, prev: Frame, cur: Frame, scene: Any) -> tuple[Any, ...]:
-        """One reading of the pair: statistics, evidence, objects and flux."""
+    def bundle(
+        flow: FlowField, prev: Frame, cur: Frame, scene: Any, before: Frame | None
+    ) -> tuple[Any, ...]:
+        """One reading of the pair: statistics, evidence, objects and flux. The frame
+        ``before`` the pair (if any) lets each object's velocity be measured over two
+        intervals: compression jitters where a frame puts an object."""
         evidence, cam = scene.evidence, scene.camera
         objs: list[Any] = []
         cells = _object_cells(evidence, flow) if (o.objects or lines_px) else evidence.mask
@@ -447,6 +451,7 @@ def track(
                     min_area=o.min_area * s * s,
                     min_speed=o.min_speed * s,
                     frames=(prev.gray, cur.gray),
+                    before=None if before is None else (before.gray, prev.t - before.t),
                     reference=reference,
                     max_share=0.5,
                     camera=None if cam is None or cam.kind == "still" else cam,
@@ -458,18 +463,18 @@ def track(
             flux = {ln.name: tuple(v * k * k for v in ln.flux(flow, mask=full)) for ln in lines_px}
         return analyse(flow, evidence, cam), evidence, objs, flux, cam
 
-    def solve(prev: Frame, cur: Frame) -> tuple[Any, ...]:
+    def solve(prev: Frame, cur: Frame, before: Frame | None) -> tuple[Any, ...]:
         flow = estimate(prev.gray, cur.gray, method=method, dt=cur.t - prev.t, **params)
         # the camera's motion is the background's; the evidence is motion against it
         scene = scene_motion(prev.gray, cur.gray, flow, camera=camera, reference=reference)
-        main = bundle(flow, prev, cur, scene)
+        main = bundle(flow, prev, cur, scene, before)
         alt = None
         cam = scene.camera
         if cam is not None and cam.ambiguous and cam.kind != "still":
             # unsure whether the camera moved: also read the pair as a fixed camera's,
             # for finish() to choose from the camera's recent confident verdicts
             fixed = scene_motion(prev.gray, cur.gray, flow, camera=None, reference=reference)
-            alt = bundle(flow, prev, cur, fixed)
+            alt = bundle(flow, prev, cur, fixed, before)
         return flow, main, alt
 
     frames = _Prefetch(src)
@@ -482,6 +487,7 @@ def track(
     try:
         it = iter(frames)
         prev = next(it, None)
+        before = None
         if prev is None:
             raise FlowdirError(f"{src.info.name}: no frames in the chosen range")
         for cur in it:
@@ -489,12 +495,12 @@ def track(
                 why = "repeated_timestamp" if cur.t == prev.t else "out_of_order"
                 src.skipped[why] = src.skipped.get(why, 0) + 1
                 continue
-            in_flight.append((pair, prev, cur, pool.submit(solve, prev, cur)))
+            in_flight.append((pair, prev, cur, pool.submit(solve, prev, cur, before)))
             if len(in_flight) > n_workers:
                 job = in_flight.popleft()
                 yield finish(job, in_flight[0] if in_flight else None)
             pair += 1
-            prev = cur
+            before, prev = prev, cur
         while in_flight:
             job = in_flight.popleft()
             yield finish(job, in_flight[0] if in_flight else None)
