@@ -17,7 +17,10 @@ Target groups (one table each, target beside each number):
 * **Synthetic objects** — :meth:`flowdir.objects.synthetic.ObjectScene.standard` (four
   objects, lines V and H) at CRF 18/23/28/35, scored from the objects file by
   :func:`flowdir.objects.synthetic.score`: per-object median direction error ≤ 2°,
-  speed ≤ 3 %, line counts exact, ≤ 1 id switch per 100 object-pairs.
+  speed ≤ 3 %, line counts exact, ≤ 1 id switch per 100 object-pairs. The rows'
+  ``direction_deg``/``speed`` are scored: the object's velocity as a user reads it
+  (its track's over the last 0.3 s); the rows' ``pair_direction_deg``/``pair_speed``
+  (one pair's flow alone) are shown beside them for information.
 * **Real clips** — line counts within 20 % of the annotations (a 0 must be 0);
   coverage ≥ 60 % of annotated moving things (an object row of the pair at the
   annotated frame whose box holds the thing's centre and is at most 8× its box) with
@@ -207,6 +210,17 @@ def bench_objects_synthetic(crfs: list[int], tmp: Path) -> list[list[Any]]:
         td = max(sc["track_direction_err"].values(), default=math.inf)
         ts = max(sc["track_speed_err"].values(), default=math.inf)
         sw = sc["switches_per_100"]
+        # the same rows' own pair velocity (pair_speed, pair_direction_deg): information
+        pr = {
+            **r,
+            "objects": [
+                {**o, "speed": o["pair_speed"], "direction_deg": o["pair_direction_deg"]}
+                for o in r["objects"]
+            ],
+        }
+        pc = score_run(scene, lines, pr)
+        pd = max(pc["direction_err"].values(), default=math.inf)
+        ps = max(pc["speed_err"].values(), default=math.inf)
         ok = d <= 2 and sp <= 0.03 and sc["counts_exact"] and sw <= 1
         got = " ".join(f"{k} {v[0]}/{v[1]}" for k, v in sc["counts"].items())
         true = " ".join(f"{k} {v[0]}/{v[1]}" for k, v in sc["true_counts"].items())
@@ -216,6 +230,7 @@ def bench_objects_synthetic(crfs: list[int], tmp: Path) -> list[list[Any]]:
                 f"{d:.2f}° (≤ 2°)",
                 f"{100 * sp:.1f} % (≤ 3 %)",
                 f"{td:.2f}° / {100 * ts:.1f} %",
+                f"{pd:.2f}° / {100 * ps:.1f} %",
                 f"{got} (truth {true}) {mark(sc['counts_exact'])}",
                 f"{sw:.2f} (≤ 1)",
                 f"{sc['missed']}/{sc['object_pairs']}",
@@ -607,6 +622,7 @@ def main() -> None:
                         "direction err (worst obj, median)",
                         "speed err (worst)",
                         "track dir / speed err",
+                        "one pair's dir / speed err (info)",
                         "counts (heading 0/1)",
                         "id switches /100",
                         "missed",
