@@ -101,7 +101,11 @@ def test_ambiguous_camera_warns_and_old_signature_still_works():
     s = summarize_rows(rows, reference="right-ccw")
     assert s["camera"]["ambiguous_share"] == pytest.approx(0.5)
     assert s["camera"]["moving_share"] == pytest.approx(1.0)
-    assert any("ambiguous in 50 %" in w for w in s["warnings"])
+    assert any("ambiguous in 50 %" in w and "read as pan" in w for w in s["warnings"])
+    # a fixed camera whose background a large mover hid says so
+    rows = [row(0.1 * k, 45.0, 20.0, 500, ambiguous=k < 5, kind="still") for k in range(10)]
+    w = summarize_rows(rows, reference="right-ccw")["warnings"]
+    assert any("ambiguous in 50 %" in x and "read as a still camera" in x for x in w)
     old = summarize(
         [0, 1], [1, 1], [90.0, math.nan], [2.0, 0.0], reference="right-ccw", speed_unit="px/s"
     )

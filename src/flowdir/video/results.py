@@ -334,12 +334,14 @@ def summarize_rows(
     total = still_s + moving_s
     kinds_t: dict[str, float] = {}
     amb = 0.0
+    amb_kinds: dict[str, float] = {}  # what the ambiguous pairs were read as
     for r, dti, mv in zip(rs, dt_, moving, strict=True):
         k = r.get("camera_kind")
         if k:
             kinds_t[str(k)] = kinds_t.get(str(k), 0.0) + float(dti)
         if mv and r.get("camera_ambiguous"):
             amb += float(dti)
+            amb_kinds[str(k)] = amb_kinds.get(str(k), 0.0) + float(dti)
     cam_moving = sum(v for k, v in kinds_t.items() if k != "still")
     camera = {
         "moving_share": cam_moving / total if total > 0 and kinds_t else None,
@@ -348,9 +350,19 @@ def summarize_rows(
     }
     warnings = []
     if camera["ambiguous_share"] and camera["ambiguous_share"] >= 0.1:
+        # say what was chosen there: a fixed camera whose background a large mover hid
+        # reads differently from an unclear pan
+        read = max(amb_kinds, key=amb_kinds.__getitem__) if amb_kinds else None
+        why = (
+            "read as a still camera there, as little background was visible (a large mover?)"
+            if read == "still"
+            else f"read as {read} there"
+            if read
+            else "the camera's motion was unclear there"
+        )
         warnings.append(
             f"camera split ambiguous in {100 * camera['ambiguous_share']:.0f} % of the moving "
-            "time: which motion is the camera's was unclear there"
+            f"time: {why}"
         )
     if rs and moving_s == 0:
         warnings.append("nothing moved: no direction or speed")
