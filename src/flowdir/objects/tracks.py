@@ -206,14 +206,22 @@ class Track:
         return float(np.median([r["speed"] for r in self.history]))
 
     def recent_velocity(
-        self, window: float = RECENT_S, *, tol: float = 0.1, floor_px: float = 0.25
+        self,
+        window: float = RECENT_S,
+        *,
+        travel: float = 16.0,
+        tol: float = 0.1,
+        floor_px: float = 0.25,
     ) -> Recent:
         """The object's velocity now: the mean of its per-pair flow velocities over the
         last ``window`` seconds, robust to outliers and to turns.
 
         One pair's flow velocity carries the encoder's jitter of the object's position
         (0.2–0.3 px per frame at CRF 35: 5 % of a 1.5 px/frame object); summed over n
-        pairs the displacements telescope, so the mean's error falls as 1/n. Pairs
+        pairs the displacements telescope, so the mean's error is the jitter over the
+        distance travelled: the newest pairs that together moved ``travel`` px (16:
+        under 3 % for 0.3 px of jitter) are averaged, at most ``window`` s of them, so
+        a fast object (a walker at 10 fps: 2 pairs) lags less than a slow one. Pairs
         whose velocity differs from the newest pairs' (the component-wise median of
         the last three) by more than ``tol`` of its speed plus ``floor_px`` px per
         pair, or by more than three times the pairs' noise (estimated from successive
@@ -225,6 +233,8 @@ class Track:
         ----------
         window : float
             Seconds back from the latest matched pair (0.3: 8 pairs at 25 fps).
+        travel : float
+            Distance (px) the averaged pairs together move, when reached sooner.
         tol : float
             Relative velocity difference (share of the speed) a pair may have.
         floor_px : float
@@ -242,8 +252,12 @@ class Track:
         h = [r for r in self.history if r["t"] >= last_t - window - 1e-9]
         v = np.array([[r["vx"], r["vy"]] for r in h], float)
         t = np.array([r["t"] for r in h], float)
-        ref = np.median(v[-3:], axis=0)
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+        if dt > 0:  # the newest pairs that moved ``travel`` px are enough: fewer pairs lag less
+            moved = np.cumsum(np.hypot(*v[::-1].T) * dt)
+            n = int(np.searchsorted(moved, travel)) + 1
+            v, t = v[-n:], t[-n:]
+        ref = np.median(v[-3:], axis=0)
         lim = tol * math.hypot(*ref) + (floor_px / dt if dt > 0 else 0.0)
         if len(v) >= 3:  # never tighter than 3σ of the pairs' own noise, from successive
             # differences (a turn or an acceleration barely changes one pair to the next);
