@@ -31,10 +31,11 @@ __all__ = ["COUNT_COLUMNS", "OBJECT_COLUMNS", "ObjectStage", "to_source", "trave
 #: cx, cy the centroid, area px², all in source pixels, of this pair's detection.
 #: ``vx``, ``vy`` (px/s, y down), ``speed`` (px/s), ``direction_deg`` (the reference)
 #: and their 1σ standard errors ``speed_sigma``, ``direction_sigma_deg`` are the
-#: object's velocity *now*: its track's flow velocities averaged over the last
-#: :data:`~flowdir.objects.tracks.RECENT_S` s (0.3 s; outlier pairs and the older
-#: pairs of a turn or an acceleration left out, :meth:`Track.recent_velocity`), which
-#: averages out the encoder's per-frame jitter of the object's position;
+#: object's velocity *now*: its track's flow velocities averaged over its newest pairs
+#: that together moved 16 px, at most :data:`~flowdir.objects.tracks.RECENT_S` s
+#: (0.3 s) back, outlier pairs and the older pairs of a turn or an acceleration left
+#: out (:meth:`Track.recent_velocity`), which averages out the encoder's per-frame
+#: jitter of the object's position;
 #: ``pairs_averaged`` says over how many pairs. ``pair_speed`` (px/s) and
 #: ``pair_direction_deg`` are this pair's own flow velocity, instantaneous and noisier.
 #: ``crossed`` the lines this track's crossing was counted on at this pair (";"-joined).
