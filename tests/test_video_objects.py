@@ -139,10 +139,10 @@ def test_objects_rows_directions_speeds_counts(tmp_path, clips, crf):
     assert set(med) == {1, 2, 3, 4}, "every object has rows"
     for i in med:
         assert med[i] <= 2.0, f"object {i}: median direction error {med[i]:.2f}°"
-        # rows carry the track's velocity over its last 0.3 s, which averages out the
-        # encoder's per-frame jitter (directions 0.75° worst at CRF 35); what is left at
-        # CRF 35 is the one-pair flow's bias on the slow objects 3 and 4 (1.5-3 px/frame
-        # read ~5 % slow; segment(before=...) halves it), so 8 % there (a known gap)
+        # rows carry the track's recent velocity (≤ 0.3 s), which averages out the
+        # encoder's per-frame jitter (directions 0.44° worst at CRF 35); what is left at
+        # CRF 35 is the flow's bias on the slow object 4 (1.5 px/frame: its pairs read
+        # ~5 % slow even over two intervals; rows 3.6 %), so 8 % there (a known gap)
         assert spd[i] <= (0.08 if crf == 35 else 0.03), f"object {i}: {spd[i]:.1%}"
     assert switches <= 1.0
     assert s["lines"] == [
