@@ -254,3 +254,68 @@ def test_evidence_in_the_changed_box_equals_a_full_grid_pass():
     want = (ev.null_residual - r_flow > t) & (r_flow < 0.5 * ev.null_residual) & (u2 > 0.125**2)
     assert np.count_nonzero(want != ev.mask) <= 2  # float ties at the thresholds at most
     assert not (ev.null_residual[~done] > t).any()  # outside the box nothing changed
+
+
+def _small_mover_clip(tmp_path, w, h, crf, velocity, *, textured):
+    """One ``w`` × ``h`` px object moving ``velocity`` px per frame over the default
+    texture (or a faint one, σ 8 gray levels), 320 × 240, 20 frames, H.264 at ``crf``."""
+    from flowdir.objects.synthetic import ObjectScene, SceneObject, read_gray
+
+    vx, vy = velocity
+    obj = SceneObject(1, "rect", w, h, 160 - 10 * vx, 120 - 10 * vy, vx, vy, 13, 200.0)
+    scene = ObjectScene((240, 320), 20, 25.0, (obj,), road_std=None if textured else 8.0)
+    frames, _ = read_gray(scene.write(tmp_path / f"small{w}x{h}_{crf}.mp4", crf=crf))
+    return scene, frames
+
+
+@pytest.mark.parametrize("textured", [True, False], ids=["texture", "faint"])
+@pytest.mark.parametrize("crf", [23, 35])
+@pytest.mark.parametrize("size", [(16, 12), (24, 16)], ids=["16x12", "24x16"])
+def test_small_object_is_confirmed_moving(tmp_path, size, crf, textured):
+    # objects of about two DIS patches: the dense flow smears them, the blob's own
+    # displacement must confirm them (kept over two pairs) on most pairs, and the
+    # flow there must point the object's way
+    from flowdir.moving import scene_motion
+
+    w, h = size
+    velocity = (3.0, 0.0) if w == 16 else (0.0, -3.0)  # right; up (y down)
+    scene, frames = _small_mover_clip(tmp_path, w, h, crf, velocity, textured=textured)
+    gate = Persistence(min_area=100)
+    found, angles = 0, []
+    for k, (a, b) in enumerate(itertools.pairwise(frames)):
+        flow = estimate(a, b, method="fast")
+        kept = gate.update(scene_motion(a, b, flow).evidence)
+        cx, cy = scene.objects[0].centre(k)
+        inside = np.zeros_like(kept)
+        inside[
+            int(cy - h / 2) // 2 : int(cy + h / 2) // 2, int(cx - w / 2) // 2 : int(cx + w / 2) // 2
+        ] = True
+        stray = kept & ~cv2.dilate(inside.view(np.uint8), np.ones((17, 17), np.uint8)).astype(bool)
+        assert not stray.any(), (k, np.argwhere(stray)[:5], (cx / 2, cy / 2))
+        if np.count_nonzero(kept & inside) >= 0.3 * inside.sum():
+            found += 1
+            sel = kept & inside
+            fx = np.median(flow.dx[::2, ::2][sel])
+            fy = np.median(flow.dy[::2, ::2][sel])
+            angles.append(np.degrees(np.arctan2(fy, fx)))
+    truth = np.degrees(np.arctan2(velocity[1], velocity[0]))
+    assert found >= 0.6 * (len(frames) - 2), found
+    err = np.abs((np.array(angles) - truth + 180) % 360 - 180)
+    assert np.median(err) <= 20, err
+
+
+def test_compression_noise_alone_moves_nothing_crf35(tmp_path):
+    # a still textured scene with sensor noise, H.264 at CRF 35: the blobs that its
+    # re-coded blocks change must not be confirmed by any local displacement
+    from flowdir.moving import scene_motion
+
+    rng = np.random.default_rng(35)
+    bg = Texture.random(3).render((240, 320))
+    frames = [bg + rng.normal(0, 3.0, bg.shape) for _ in range(20)]
+    dec = decoded(write_clip(tmp_path / "noise35.mp4", frames, [k / 25 for k in range(20)], crf=35))
+    gate = Persistence(min_area=100)
+    for a, b in itertools.pairwise(dec):
+        ev = scene_motion(a, b, estimate(a, b, method="fast")).evidence
+        assert np.count_nonzero(ev.mask) <= 4, np.count_nonzero(ev.mask)
+        gate.update(ev)
+        assert not gate.moving

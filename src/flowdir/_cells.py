@@ -2,8 +2,9 @@
 Gram matrices, and the trimmed noise σ with its floor :data:`MIN_NOISE`.
 
 Used by :mod:`flowdir.camera` (the camera's sway and translation, fitted on the
-frames) and :mod:`flowdir.moving` (the motion evidence). Cells are those of a
-(reduced) frame, image axes: x right, y down; gray levels for σ.
+frames) and :mod:`flowdir.moving` (the motion evidence, and :func:`_local_movers`:
+small movers whose own displacement, not the dense flow, explains their change).
+Cells are those of a (reduced) frame, image axes: x right, y down; gray levels for σ.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import functools
 import math
 import threading
+from typing import Any
 
 import cv2
 import numpy as np
@@ -165,3 +167,161 @@ class FlowGrid:
         gx = np.asarray(self.dx[sl], np.float32) * self._scale
         gy = np.asarray(self.dy[sl], np.float32) * self._scale
         return gx, gy, None if self._valid is None else self._valid[sl]
+
+
+#: Blobs of changed cells (on the evidence grid) that :func:`_local_movers` examines:
+#: at least ``_LOCAL_CELLS[0]`` cells (a 6 × 6 px mover at step 2), at most
+#: ``_LOCAL_CELLS[1]`` (a 64 × 64 px box: larger movers have patches enough for DIS),
+#: the ``_LOCAL_CAP`` largest per pair, searched ``_LOCAL_SEARCH`` cells each way
+#: (12 px per pair at step 2); a local displacement must be ``_LOCAL_SHIFT`` cells
+#: (1 px per pair at step 2) from the null motion.
+_LOCAL_CELLS = (9, 1600)
+_LOCAL_CAP = 12
+_LOCAL_SEARCH = 6
+_LOCAL_SHIFT = 0.5
+
+
+def _local_movers(
+    changed: NDArray[np.bool_],
+    mask: NDArray[np.bool_],
+    ref: NDArray[np.float32],
+    f1: NDArray[np.float32],
+    r_null: NDArray[np.float32],
+    t: np.float32,
+    cx: Any,
+    cy: Any,
+    box: tuple[int, int, int, int],
+    window: int,
+    explained: float,
+) -> None:
+    """Confirm small movers that the dense flow smears: adds to ``mask`` in place.
+
+    DIS fits 8 × 8 px patches (16 px for ``fast``, at half resolution): on an object
+    not much larger than two patches the flow is an average of object and background,
+    does not explain the change, and criterion 2 rejects the object. Here each blob
+    of changed cells (criterion 1) that the flow leaves mostly unexplained gets its
+    own displacement: the masked SSD of the blob's frame-0 cells (after the brightness
+    map) against frame 1, over integer shifts, refined to sub-cell by a parabola per
+    axis. The blob's cells move where warping by that one displacement passes the
+    same residual test as the flow's (criterion 2) and the displacement differs from
+    the null motion by :data:`_LOCAL_SHIFT` cells (criterion 3, stricter than the
+    flow's: a re-coded static edge looks like a sub-pixel shift). Compression noise
+    rarely survives: no shift of a textured or flat patch explains a change that is
+    not a displacement, and :class:`Persistence` still asks for the next pair.
+    The cost is that of the blobs alone (a still pair has none).
+    """
+    x, y, bw, bh = box
+    lo, hi = _LOCAL_CELLS
+    sub = changed[y : y + bh, x : x + bw]
+    # Blobs are labelled on the changed cells grown by 2: a flat object's leading and
+    # trailing edges change while its inside does not, and they are one mover.
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(
+        cv2.dilate(sub.view(np.uint8), np.ones((5, 5), np.uint8)), connectivity=8
+    )
+    if n <= 1:
+        return
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    order = [int(i) + 1 for i in np.argsort(-areas) if lo <= areas[i] <= hi][:_LOCAL_CAP]
+    h, w = changed.shape
+    bx, by = _base(h, w, 1)
+    r = _LOCAL_SEARCH
+    rr = window // 2
+    kbox = (window, window)
+    for i in order:
+        x0, y0, ww, hh = (int(v) for v in stats[i, :4])
+        blob = (lab[y0 : y0 + hh, x0 : x0 + ww] == i) & sub[y0 : y0 + hh, x0 : x0 + ww]
+        gy0, gx0 = y + y0, x + x0
+        if gy0 == 0 or gx0 == 0 or gy0 + hh == h or gx0 + ww == w:
+            # cut by the frame's edge (a mover entering, a shadow reaching in): its
+            # match would be against the replicated border; left to the dense flow
+            continue
+        cell = (slice(gy0, gy0 + hh), slice(gx0, gx0 + ww))
+        if np.count_nonzero(mask[cell] & blob) >= 0.5 * np.count_nonzero(blob):
+            continue  # the flow explains it: the dense path's (and growth's) business
+        # the null's displacement at the blob (cells per pair), where the search centres
+        ncx = 0.0 if cx is None else float(np.mean(cx[cell]) if np.ndim(cx) else cx)
+        ncy = 0.0 if cy is None else float(np.mean(cy[cell]) if np.ndim(cy) else cy)
+        ix, iy = int(round(ncx)), int(round(ncy))
+        tpl = np.ascontiguousarray(ref[cell])
+        # The template is the cells whose own difference (not its local mean) changed:
+        # the blob's rim is the residual's blur reaching into the background, which
+        # matches best unshifted and would pull the minimum to the null motion.
+        if ix == 0 and iy == 0 and cx is None:
+            moved = f1[cell]
+        else:
+            moved = cv2.remap(
+                f1,
+                bx[cell] + np.float32(ncx),
+                by[cell] + np.float32(ncy),
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
+        core = blob & (cv2.absdiff(moved, tpl) > t)
+        if np.count_nonzero(core) < lo:
+            continue
+        # Forward (frame 0's cells found in frame 1) and backward (frame 1's in frame
+        # 0, the shift negated) at once: a flat object changes only at its trailing
+        # edge (frame 0 shows it, the forward match finds it) and its leading edge
+        # (frame 1 shows it, the backward match finds it).
+        weight = core.astype(np.float32)
+        ssd = cv2.matchTemplate(_around(f1, cell, iy, ix, r), tpl, cv2.TM_SQDIFF, mask=weight)
+        back = _around(ref, cell, -iy, -ix, r)
+        ssd += cv2.matchTemplate(back, np.ascontiguousarray(f1[cell]), cv2.TM_SQDIFF, mask=weight)[
+            ::-1, ::-1
+        ]
+        j = int(np.argmin(ssd))
+        py, px = divmod(j, ssd.shape[1])
+        if not (0 < py < ssd.shape[0] - 1 and 0 < px < ssd.shape[1] - 1):
+            continue  # no minimum inside the search: not a displacement
+        dx = px - r + ix + _vertex(ssd[py, px - 1], ssd[py, px], ssd[py, px + 1])
+        dy = py - r + iy + _vertex(ssd[py - 1, px], ssd[py, px], ssd[py + 1, px])
+        if (dx - ncx) ** 2 + (dy - ncy) ** 2 < _LOCAL_SHIFT**2:
+            continue
+        # the same residual test as the flow's, on the blob's box plus the blur's reach
+        oy0, oy1 = max(gy0 - rr, 0), min(gy0 + hh + rr, h)
+        ox0, ox1 = max(gx0 - rr, 0), min(gx0 + ww + rr, w)
+        outer = (slice(oy0, oy1), slice(ox0, ox1))
+        wf = cv2.remap(
+            f1,
+            bx[outer] + np.float32(dx),
+            by[outer] + np.float32(dy),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        inner = (slice(gy0 - oy0, gy0 - oy0 + hh), slice(gx0 - ox0, gx0 - ox0 + ww))
+        rd = cv2.blur(cv2.absdiff(wf, ref[outer]), kbox)[inner]
+        wb = cv2.remap(
+            ref,
+            bx[outer] - np.float32(dx),
+            by[outer] - np.float32(dy),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        rb = cv2.blur(cv2.absdiff(f1[outer], wb), kbox)[inner]
+        rn = r_null[cell]
+        e = np.float32(explained)
+        # a cell moves where the displacement explains its change one way or the other
+        # (the backward warp: the strip the object covers in frame 1)
+        ok = ((rn - rd > t) & (rd < rn * e)) | ((rn - rb > t) & (rb < rn * e))
+        mask[cell] |= ok & blob
+
+
+def _around(
+    img: NDArray[np.float32], cell: tuple[slice, slice], iy: int, ix: int, r: int
+) -> NDArray:
+    """``img`` on the cells of ``cell`` shifted by (ix, iy) and widened by ``r`` each
+    way, the frame's border replicated where the window leaves it."""
+    h, w = img.shape
+    sy0, sy1 = cell[0].start + iy - r, cell[0].stop + iy + r
+    sx0, sx1 = cell[1].start + ix - r, cell[1].stop + ix + r
+    if sy0 >= 0 and sx0 >= 0 and sy1 <= h and sx1 <= w:
+        return img[sy0:sy1, sx0:sx1]
+    ys = np.clip(np.arange(sy0, sy1), 0, h - 1)
+    xs = np.clip(np.arange(sx0, sx1), 0, w - 1)
+    return np.ascontiguousarray(img[np.ix_(ys, xs)])
+
+
+def _vertex(a: float, b: float, c: float) -> float:
+    """Offset (−0.5..0.5) of the minimum of the parabola through (−1, a), (0, b), (1, c)."""
+    den = float(a) - 2.0 * float(b) + float(c)
+    return 0.0 if den <= 0 else min(max(0.5 * (float(a) - float(c)) / den, -0.5), 0.5)

@@ -46,7 +46,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import motion as _motion
-from ._cells import MIN_NOISE, FlowGrid, _base, _scratch, _trimmed_sigma, _trimmed_sigma_of
+from ._cells import (
+    MIN_NOISE,
+    FlowGrid,
+    _base,
+    _local_movers,
+    _scratch,
+    _trimmed_sigma,
+    _trimmed_sigma_of,
+)
 from .camera import CameraMotion, _decide, _translation
 from .estimators._frames import pyr_down
 from .field import FlowField
@@ -497,6 +505,8 @@ def _evidence(
         m &= np.greater(u2, mf * mf, out=b)
     if r_flow is None:
         r_flow = np.full((h, w), np.nan, np.float32)
+    if bw and bh:
+        _local_movers(changed, mask, ref, f1, r_null, t, cx, cy, (x, y, bw, bh), window, explained)
     if grow > 0 and mask.any():
         kernel = _KERNEL
         # Seeds of a single row or column of cells (sway along a static edge, a
