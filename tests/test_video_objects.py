@@ -172,11 +172,9 @@ def test_objects_rows_directions_speeds_counts(tmp_path, clips, crf):
     assert crossed == {"V", "H"}
 
 
-@pytest.mark.xfail(
-    reason="--scale 0.5: no object rows: the half-size objects (18-25 px) are smaller than "
-    "the flow's patches and the still gate calls all 47 pairs still (segment runs once)"
-)
 def test_scale_keeps_source_pixels(tmp_path, clips):
+    """--scale 0.5: rows in source pixels and px/s (objects 1-3 found at half size; the
+    slow object 4, 25×15 px there, is not: at b70950a worst 1.25° / 4.4 %)."""
     o = tmp_path / "o.csv"
     res = _video([str(clips[23]), "--scale", "0.5", "--objects", str(o), "--json",
                   "--line", LINES[0], "--line", LINES[1]])  # fmt: skip
