@@ -435,9 +435,8 @@ def track(
     def bundle(
         flow: FlowField, prev: Frame, cur: Frame, scene: Any, before: Frame | None
     ) -> tuple[Any, ...]:
-        """One reading of the pair: statistics, evidence, objects and flux. The frame
-        ``before`` the pair (if any) lets each object's velocity be measured over two
-        intervals: compression jitters where a frame puts an object."""
+        """One reading of the pair: statistics, evidence, objects and flux (objects'
+        velocities over two intervals with the frame ``before``: frames jitter)."""
         evidence, cam = scene.evidence, scene.camera
         objs: list[Any] = []
         cells = _object_cells(evidence, flow) if (o.objects or lines_px) else evidence.mask
