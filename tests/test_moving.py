@@ -257,12 +257,15 @@ def test_evidence_in_the_changed_box_equals_a_full_grid_pass():
 
 
 def _small_mover_clip(tmp_path, w, h, crf, velocity, *, textured):
-    """One ``w`` × ``h`` px object moving ``velocity`` px per frame over the default
-    texture (or a faint one, σ 8 gray levels), 320 × 240, 20 frames, H.264 at ``crf``."""
+    """One ``w`` × ``h`` px textured object moving ``velocity`` px per frame over the
+    default texture (or a faint one, σ 8 gray levels), 320 × 240, 20 frames, H.264 at
+    ``crf``: 16 × 12 a bright rectangle, 24 × 16 an ellipse of mean gray 175 (less
+    contrast with the background, object 2's of ObjectScene.standard)."""
     from flowdir.objects.synthetic import ObjectScene, SceneObject, read_gray
 
     vx, vy = velocity
-    obj = SceneObject(1, "rect", w, h, 160 - 10 * vx, 120 - 10 * vy, vx, vy, 13, 200.0)
+    shape, mean = ("rect", 200.0) if w == 16 else ("ellipse", 175.0)
+    obj = SceneObject(1, shape, w, h, 160 - 10 * vx, 120 - 10 * vy, vx, vy, 13, mean)
     scene = ObjectScene((240, 320), 20, 25.0, (obj,), road_std=None if textured else 8.0)
     frames, _ = read_gray(scene.write(tmp_path / f"small{w}x{h}_{crf}.mp4", crf=crf))
     return scene, frames
