@@ -171,12 +171,13 @@ class FlowGrid:
 
 #: Blobs of changed cells (on the evidence grid) that :func:`_local_movers` examines:
 #: at least ``_LOCAL_CELLS[0]`` cells (a 6 × 6 px mover at step 2), at most
-#: ``_LOCAL_CELLS[1]`` (a 64 × 64 px box: larger movers have patches enough for DIS),
+#: ``_LOCAL_CELLS[1]`` (of the blob grown by 2: an 80 × 80 px box; larger movers have
+#: patches enough for DIS),
 #: the ``_LOCAL_CAP`` largest per pair, searched ``_LOCAL_SEARCH`` cells each way
 #: (12 px per pair at step 2); a local displacement must be ``_LOCAL_SHIFT`` cells
 #: (1 px per pair at step 2) from the null motion.
 _LOCAL_CELLS = (9, 1600)
-_LOCAL_CAP = 12
+_LOCAL_CAP = 8
 _LOCAL_SEARCH = 6
 _LOCAL_SHIFT = 0.5
 
@@ -239,8 +240,10 @@ def _local_movers(
         if np.count_nonzero(mask[cell] & blob) >= 0.5 * np.count_nonzero(blob):
             continue  # the flow explains it: the dense path's (and growth's) business
         # the null's displacement at the blob (cells per pair), where the search centres
-        ncx = 0.0 if cx is None else float(np.mean(cx[cell]) if np.ndim(cx) else cx)
-        ncy = 0.0 if cy is None else float(np.mean(cy[cell]) if np.ndim(cy) else cy)
+        # (at the box's centre: a camera's motion is smooth over a small blob)
+        mid = (gy0 + hh // 2, gx0 + ww // 2)
+        ncx = 0.0 if cx is None else float(cx[mid] if np.ndim(cx) else cx)
+        ncy = 0.0 if cy is None else float(cy[mid] if np.ndim(cy) else cy)
         ix, iy = int(round(ncx)), int(round(ncy))
         tpl = np.ascontiguousarray(ref[cell])
         # The template is the cells whose own difference (not its local mean) changed:

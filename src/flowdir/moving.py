@@ -11,6 +11,14 @@ tell from slow motion. This module asks the frames instead. A pixel *moves* when
    it (the warped residual is much smaller than the null residual), and
 3. the flow differs from the null motion by more than a fraction of a pixel.
 
+A mover not much larger than two DIS patches (16 × 16 px for ``fast``) gets a flow
+averaged with its background, which explains nothing: a blob of cells that pass 1
+but not 2 gets its own displacement instead (a masked match of its changed cells,
+frame 0 into frame 1 and back; :func:`flowdir._cells._local_movers`), and its cells
+move where that one displacement passes 2 and 3 (at least 1 px per pair from the
+null). At most a few blobs per pair, none cut by the frame's edge; a still pair has
+none.
+
 Both residuals are local means of |frame1(x + d) − g(frame0(x))| over a small
 window, on half-resolution copies of the frames; ``g`` is a gain and offset fitted
 between the aligned frames, so an auto-exposure step or a keyframe brightness
