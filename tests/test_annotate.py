@@ -60,6 +60,18 @@ def test_track_boxes_have_their_colour_at_the_edges():
     assert viz.track_color(7) == viz.track_color(7)  # stable
 
 
+def test_a_track_label_under_the_info_panel_stays_visible():
+    # the id label sits just above the box's top-left corner; with the box right under
+    # the dial's text panel (top left of the frame), the panel used to darken it away
+    flow = _flow(2.0, 0.0)
+    track = {"id": 3, "box": (90, 40, 80, 60), "trail": [], "velocity": (50.0, 0.0)}
+    img = viz.annotate_frame(_frame(), flow, flow.statistics(), t=0.0, tracks=[track])
+    col = np.array(viz.track_color(3))
+    # the label's filled background: just above and right of the corner
+    patch = img[26:40, 89:100].reshape(-1, 3)
+    assert (np.abs(patch.astype(int) - col).max(axis=1) <= 1).mean() > 0.5
+
+
 def test_real_tracks_are_drawn_from_their_attributes():
     def obj(x: float) -> MovingObject:
         return MovingObject((int(x) - 10, 150, 20, 20), 400.0, (x, 160.0), 100.0, 0.0, 100.0,

@@ -328,9 +328,6 @@ def annotate_frame(
         draw_lines(
             img, lines, line_counts, reference=reference or stats.reference, scale=coords_scale
         )
-    if tracks:
-        secs = 0.5 if flow.dt is not None else 10.0  # px/pair without dt: ten pairs ahead
-        draw_tracks(img, tracks, scale=coords_scale, arrows=not still, arrow_s=secs)
     _dial(h, w).blend(img)
     r, c, fs = _dial_geometry(h, w)
     if not still and stats.moving:
@@ -357,6 +354,11 @@ def annotate_frame(
     for i, s in enumerate(texts):
         p = (x0 + 6, y0 + lh * (i + 1) - 6)
         cv2.putText(img, s, p, _FONT, fs * 1.1, (255, 255, 255), 1, cv2.LINE_AA)
+    if tracks:
+        # over the dial and the panel: a box's id label above its top-left corner was
+        # hidden under the panel whenever a car passed beneath it
+        secs = 0.5 if flow.dt is not None else 10.0  # px/pair without dt: ten pairs ahead
+        draw_tracks(img, tracks, scale=coords_scale, arrows=not still, arrow_s=secs)
     if alert:
         cv2.rectangle(img, (2, 2), (w - 3, h - 3), (230, 0, 0), 6)
         cv2.putText(
