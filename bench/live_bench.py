@@ -11,11 +11,16 @@ delivers them as OpenCV's V4L2 backend does: the driver has ``--buffers`` buffer
 OpenCV asks for); a frame captured while every buffer holds an unread frame is dropped,
 and a late reader gets the oldest frames waiting (so lag builds up to the buffers, then
 frames are lost). ``read()`` waits for the next capture when nothing is waiting.
+``get(CAP_PROP_POS_MSEC)`` is the capture time of the frame last read, in ms of
+``time.monotonic`` (V4L2's buffer timestamp; ``--no-capture-clock``: 0, a backend
+without one), and ``set(CAP_PROP_BUFFERSIZE, n)`` gives the driver n buffers, as
+V4L2 does (``--ignore-buffersize``: refused, a backend that cannot).
 
 Per run it reports: pairs/s achieved over the camera's time, frames dropped by the
-driver, the error of each pair's Δt (the camera source stamps a frame when it reads it,
-not when it was captured: frames read back to back out of the driver's buffers get
-Δt ≈ 0 where 33 ms or more went by), the lag of each pair (the time its result, drawn
+driver and by the camera source (``stale``: a newer frame came before it was taken),
+the error of each pair's Δt against the capture times of its two frames (a source that
+stamps a frame when it reads it gives Δt ≈ 0 to frames read back to back out of the
+driver's buffers, where 33 ms or more went by), the lag of each pair (the time its result, drawn
 and queued for the encoder when annotating, is out, minus the capture time of the
 pair's second frame: median, 95th percentile, max, and the median over the last
 quarter against the first, to see it grow), and the process CPU per pair with the
@@ -24,6 +29,9 @@ of the wall clock). The same camera
 unpaced (each read returns the next frame at once, nothing dropped) is run in the same
 process as the baseline: its pairs/s over the target rate is the headroom. The machine is
 shared: the load average is printed beside the table.
+
+A ``--fps`` above what the machine does unpaced (60 on two shared cores) shows a
+consumer that is behind: the lag must stay bounded and Δt right.
 
 Run:  .venv/bin/python bench/live_bench.py [--seconds 20] [--fps 30] [--method fast]
 """
@@ -64,10 +72,17 @@ class FakeCamera:
     kept in ``buffers`` driver buffers (newest dropped when all hold unread frames)."""
 
     def __init__(
-        self, frames: list[np.ndarray], fps: float, count: int, buffers: int, paced: bool
+        self,
+        frames: list[np.ndarray],
+        fps: float,
+        count: int,
+        buffers: int,
+        paced: bool,
+        clock: bool = True,
+        buffersize: bool = True,
     ) -> None:
         self.frames, self.fps, self.count, self.paced = frames, fps, count, paced
-        self.buffers = buffers
+        self.buffers, self.clock, self.buffersize = buffers, clock, buffersize
         self.t0: float | None = None
         self.next = 0  # the next frame the sensor captures
         self.waiting: list[int] = []  # captured, not read, oldest first
@@ -78,9 +93,17 @@ class FakeCamera:
         return True
 
     def get(self, prop: int) -> float:
+        if prop == cv2.CAP_PROP_POS_MSEC:
+            return self.delivered[-1] * 1e3 if self.clock and self.delivered else 0.0
         return {cv2.CAP_PROP_FRAME_WIDTH: W, cv2.CAP_PROP_FRAME_HEIGHT: H}.get(
             prop, self.fps if prop == cv2.CAP_PROP_FPS else 0.0
         )
+
+    def set(self, prop: int, value: float) -> bool:
+        if prop == cv2.CAP_PROP_BUFFERSIZE and self.buffersize and value >= 1:
+            self.buffers = int(value)
+            return True
+        return False
 
     def _capture_until(self, now: float) -> None:
         assert self.t0 is not None
@@ -123,11 +146,16 @@ def run(
     paced: bool,
     method: str,
     annotate: Path | None,
+    clock: bool = True,
+    buffersize: bool = True,
 ) -> dict[str, float]:
-    cam = FakeCamera(frames, fps, int(round(seconds * fps)), buffers, paced)
+    cam = FakeCamera(frames, fps, int(round(seconds * fps)), buffers, paced, clock, buffersize)
     out_at: list[float] = []
-    opened = sources._quiet_capture
+    opened, live = sources._quiet_capture, sources.CameraSource.live
     sources._quiet_capture = lambda spec: cam  # CameraSource opens this one
+    # unpaced, every frame is waiting at once: the baseline processes them all, as a
+    # file is, rather than keep the newest of frames that were never late
+    sources.CameraSource.live = paced
     try:
         c0 = time.process_time()
         res = analyze_video(
@@ -138,20 +166,27 @@ def run(
         )
         cpu = time.process_time() - c0
     finally:
-        sources._quiet_capture = opened
-    n = len(out_at)
-    # pair i is frames i and i + 1 as read (camera times only increase: none skipped)
-    lag = [out_at[i] - cam.delivered[i + 1] for i in range(n)]
-    span = cam.delivered[n] - cam.delivered[0] if paced else out_at[-1] - cam.delivered[0]
-    # the camera source stamps a frame when it is read: against its capture time
-    dts = [r["dt"] for r in res.rows if r["scope"] == "frame"]
-    true_dt = np.diff(cam.delivered[: n + 1])
-    dt_err = np.abs(np.asarray(dts[:n]) - true_dt[: len(dts)]) * 1e3 if paced else np.zeros(1)
+        sources._quiet_capture, sources.CameraSource.live = opened, live
+    rows = [r for r in res.rows if r["scope"] == "frame"]
+    # a pair's second frame is the next pair's first (the source's frame index counts
+    # every frame read, also those dropped as stale): the last pair, with no next, is left out
+    first = [r["frame"] for r in rows]
+    n = min(len(out_at), len(rows)) - 1
+    second = first[1 : n + 1]
+    lag = [out_at[i] - cam.delivered[second[i]] for i in range(n)]
+    end = cam.delivered[second[-1]] if paced else out_at[n - 1]
+    span = end - cam.delivered[first[0]]
+    # each pair's Δt against the capture times of its two frames
+    at = np.asarray(cam.delivered)
+    true_dt = at[second] - at[first[:n]]
+    dts = np.array([r["dt"] for r in rows[:n]])
+    dt_err = np.abs(dts - true_dt) * 1e3 if paced else np.zeros(1)
     q = max(1, n // 4)
     return {
         "pairs": n,
         "pairs_s": n / span,
         "dropped": cam.dropped,
+        "stale": res.summary["frames_skipped"].get("stale", 0),
         "lag_med": statistics.median(lag),
         "lag_p95": float(np.percentile(lag, 95)),
         "lag_max": max(lag),
@@ -171,7 +206,10 @@ def main() -> None:
     ap.add_argument("--buffers", type=int, default=4, help="driver buffers (OpenCV V4L2: 4)")
     ap.add_argument("--method", default="fast")
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--no-capture-clock", action="store_true", help="POS_MSEC gives 0")
+    ap.add_argument("--ignore-buffersize", action="store_true", help="BUFFERSIZE refused")
     args = ap.parse_args()
+    cam_kw = {"clock": not args.no_capture_clock, "buffersize": not args.ignore_buffersize}
     keep_freed_memory()  # as the CLI does
     frames = render(90)
     work = Path(tempfile.mkdtemp(prefix="flowdir-live-"))
@@ -184,21 +222,23 @@ def main() -> None:
     }
     rows: dict[str, list[dict[str, float]]] = {k: [] for k in runs}
     run(frames, fps=args.fps, seconds=2, buffers=args.buffers, paced=False,
-        method=args.method, annotate=preview)  # fmt: skip  # warm imports, caches
+        method=args.method, annotate=preview, **cam_kw)  # fmt: skip  # warm imports, caches
     for _ in range(args.repeats):
         for k, (paced, ann) in runs.items():
             r = run(frames, fps=args.fps, seconds=args.seconds, buffers=args.buffers,
-                    paced=paced, method=args.method, annotate=ann)  # fmt: skip
+                    paced=paced, method=args.method, annotate=ann, **cam_kw)  # fmt: skip
             rows[k].append(r)
     load = os.getloadavg()
     print(
         f"\n## live camera {W}×{H} at {args.fps:g} fps, --method {args.method}, "
-        f"{args.seconds:g} s per run, {args.buffers} driver buffers, {os.cpu_count()} cores "
+        f"{args.seconds:g} s per run, {args.buffers} driver buffers"
+        f"{'' if args.ignore_buffersize else ' (BUFFERSIZE honoured)'}, capture clock "
+        f"{'off' if args.no_capture_clock else 'on'}, {os.cpu_count()} cores "
         f"(load average {load[0]:.2f} {load[1]:.2f})\n"
     )
     print(
-        "| run | pairs | pairs/s | dropped frames | lag median s | lag p95 s | lag max s "
-        "| lag first ¼ → last ¼ s | Δt error median / max ms | CPU ms/pair "
+        "| run | pairs | pairs/s | dropped by driver / source | lag median s | lag p95 s "
+        "| lag max s | lag first ¼ → last ¼ s | Δt error median / max ms | CPU ms/pair "
         "| 2 cores / CPU, pairs/s |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
@@ -213,7 +253,8 @@ def main() -> None:
                 else " | | | | "
             )
             print(
-                f"| {k} | {r['pairs']} | {r['pairs_s']:.1f} | {r['dropped']} | {lag} "
+                f"| {k} | {r['pairs']} | {r['pairs_s']:.1f} | {r['dropped']} / {r['stale']} "
+                f"| {lag} "
                 f"| {r['cpu_ms']:.1f} | {r['ceiling']:.0f} |"
             )
     base = statistics.median(r["pairs_s"] for r in rows["unpaced (baseline: as fast as it goes)"])
@@ -222,7 +263,10 @@ def main() -> None:
         f"\nheadroom over {args.fps:g} fps (unpaced pairs/s / fps): {base / args.fps:.2f}×, "
         f"annotated {ann / args.fps:.2f}×"
     )
-    print("real time: no frame dropped and the lag does not grow (first ¼ ≈ last ¼)")
+    print(
+        "real time: no frame dropped and the lag does not grow (first ¼ ≈ last ¼); "
+        "behind (frames dropped): the lag still bounded, Δt still right"
+    )
 
 
 if __name__ == "__main__":

@@ -11,13 +11,19 @@ Sources yield :class:`Frame` objects in order, each with the time it was shown:
   frames whose pts came out of order;
 * image sequences (a folder or a glob), ``t = index / fps``;
 * cameras and network streams (an integer index or an rtsp/http URL) through
-  OpenCV's VideoCapture, ``t`` = wall-clock seconds since the first frame.
+  OpenCV's VideoCapture, ``t`` = the capture time the backend stamps each frame
+  with (``CAP_PROP_POS_MSEC``: V4L2's buffer timestamp, FFmpeg's pts) while it
+  increases and agrees with the wall clock, else the wall-clock time the frame
+  was read (``info.clock`` says which). A live source keeps only its newest
+  frame: the driver is asked for one buffer, and frames the analysis is too busy
+  for are dropped (``skipped["stale"]``), so the lag stays bounded.
 
 :func:`open_source` picks the source from what it is given and applies the
 range options (``start``/``end`` in seconds, ``step`` in frames, ``scale``,
 ``max_frames``). A source's ``skipped`` counts the frames the pipeline dropped
 (``repeated_timestamp``: no time after the frame before; ``out_of_order``: a
-time before it, beyond what the window sorts). ``_Prefetch`` runs a source in a
+time before it, beyond what the window sorts; ``stale``: a live frame replaced
+by a newer one before it was processed). ``_Prefetch`` runs a source in a
 thread a few frames ahead, so decoding goes on beside the flow.
 """
 
@@ -94,6 +100,10 @@ class SourceInfo:
     fps: float | None  # nominal frame rate, if the source states one
     duration: float | None  # seconds, if known
     frames: int | None  # frame count, if known
+    #: a camera's timestamps: "capture" (the backend's, CAP_PROP_POS_MSEC) or "read"
+    #: (the wall clock when read; from the first frame, or from where the capture
+    #: clock stopped increasing); None for files and images, timed by the file
+    clock: str | None = None
 
 
 class StreamProblem(Exception):
@@ -130,6 +140,8 @@ class _Source:
     retimed: int = 0
     #: frames per second to find a frame's index from its time (None: ``info.fps``)
     index_rate: float | None = None
+    #: a live source (camera, stream): prefetch keeps only the newest frame
+    live: bool = False
 
     @property
     def skipped(self) -> dict[str, int]:
@@ -362,8 +374,27 @@ def _quiet_capture(spec: str | int) -> cv2.VideoCapture:
         logging.setLogLevel(level)
 
 
+#: Seconds (plus 1 % of the time elapsed, for clock drift) the capture clock may
+#: stray from the read clock before it is not believed: a reader that keeps up
+#: reads a frame within a few frame times of its capture, and a backend whose
+#: CAP_PROP_POS_MSEC is in the wrong unit or restarts strays far more.
+CLOCK_SLACK = 1.0
+
+
 class CameraSource(_Source):
-    """A camera index or network stream through OpenCV, timed by the wall clock."""
+    """A camera index or network stream through OpenCV, timed by its capture clock.
+
+    ``t`` of a frame is its capture time from the backend (``CAP_PROP_POS_MSEC``,
+    V4L2's buffer timestamp) relative to the first frame's, while that clock is
+    usable: not negative, strictly increasing, and within :data:`CLOCK_SLACK` of
+    the wall clock since the first frame. Otherwise (a backend that gives 0, or
+    the same time twice) frames are timed from then on by when they are read,
+    continuing the times before; ``info.clock`` says which. Read times are wrong
+    by the time a frame waited in the driver's buffers, so the driver is asked for
+    one buffer (``CAP_PROP_BUFFERSIZE``; ``buffer_size_set`` says if it agreed).
+    """
+
+    live = True
 
     def __init__(self, spec: str | int, opts: _Options) -> None:
         self.opts = opts
@@ -371,6 +402,9 @@ class CameraSource(_Source):
         self.cap = _quiet_capture(spec)
         if not self.cap.isOpened():
             raise FlowdirError(f"{spec}: cannot open the camera or stream")
+        # the newest frame, not one that waited behind three others (V4L2 asks for
+        # 4 buffers); backends that cannot say so return False
+        self.buffer_size_set = bool(self.cap.set(cv2.CAP_PROP_BUFFERSIZE, 1))
         w = int(self.cap.get(cv2.CAP_PROP_FRAME_WIDTH))
         h = int(self.cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
         fps = self.cap.get(cv2.CAP_PROP_FPS) or None
@@ -378,17 +412,36 @@ class CameraSource(_Source):
         self.info = SourceInfo(str(spec), "camera", w, h, fps, None, None)
 
     def _frames(self) -> Iterator[tuple[int, float, Any]]:
-        t0 = None
         index = -1
+        first: tuple[float, float] | None = None  # (read s, capture ms) of frame 0
+        last: tuple[float, float, float] | None = None  # (read s, capture ms, t)
+        capture = True  # the capture clock is believed so far
         try:
             while True:
                 ok, img = self.cap.read()
                 now = time.monotonic()
                 if not ok:
                     return
-                t0 = now if t0 is None else t0
+                ms = float(self.cap.get(cv2.CAP_PROP_POS_MSEC)) if capture else math.nan
                 index += 1
-                yield index, now - t0, img
+                if first is None or last is None:
+                    first = (now, ms)
+                    capture = math.isfinite(ms) and ms >= 0
+                    t = 0.0
+                else:
+                    since_read = now - first[0]
+                    since_capture = (ms - first[1]) / 1e3
+                    capture = (
+                        capture
+                        and math.isfinite(ms)
+                        and ms > last[1]
+                        and abs(since_capture - since_read) <= CLOCK_SLACK + 0.01 * since_read
+                    )
+                    # a clock that went wrong: read times on from the last good frame
+                    t = since_capture if capture else last[2] + (now - last[0])
+                last = (now, ms, t)
+                self.info.clock = "capture" if capture else "read"  # once read, read on
+                yield index, t, img
         finally:
             self.cap.release()
 
@@ -465,19 +518,48 @@ def open_source(
 
 
 class _Prefetch:
-    """Runs an iterator in a thread, a few items ahead (decoding beside the flow)."""
+    """Runs an iterator in a thread, a few items ahead (decoding beside the flow).
+
+    A live source (``it.live``, a camera) is read as fast as it delivers, and only
+    its newest frame is kept: a frame not taken before the next one comes is
+    dropped and counted in ``it.skipped["stale"]``, so a consumer that falls behind
+    gets the newest frame with a bounded lag instead of an ever older one. Files
+    and images keep every frame (the producer waits for the consumer).
+    """
 
     _END = object()
 
     def __init__(self, it: Iterable[Any], depth: int = 4) -> None:
-        self._q: queue.Queue[Any] = queue.Queue(depth)
+        self._live = bool(getattr(it, "live", False))
+        self._skipped: dict[str, int] | None = getattr(it, "skipped", None)
+        self._q: queue.Queue[Any] = queue.Queue(1 if self._live else depth)
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, args=(iter(it),), daemon=True)
         self._t.start()
 
+    def _latest(self, item: Any) -> None:
+        """Put a live frame in place of the one waiting, if any (this thread alone puts)."""
+        try:
+            self._q.put_nowait(item)
+            return
+        except queue.Full:
+            pass
+        try:
+            self._q.get_nowait()
+            if self._skipped is not None:
+                self._skipped["stale"] = self._skipped.get("stale", 0) + 1
+        except queue.Empty:  # the consumer took it meanwhile
+            pass
+        self._q.put_nowait(item)
+
     def _run(self, it: Iterator[Any]) -> None:
         try:
             for item in it:
+                if self._live:
+                    if self._stop.is_set():
+                        break
+                    self._latest(item)
+                    continue
                 while not self._stop.is_set():
                     try:
                         self._q.put(item, timeout=0.1)
