@@ -49,6 +49,7 @@ from .results import (
     EVENT_COLUMNS,
     ROW_COLUMNS,
     PairResult,
+    SummaryColumns,
     VideoResult,
     _series_rows,
     _stats_to_source,
@@ -516,25 +517,6 @@ def track(
         cv2.setNumThreads(cv_threads)
 
 
-#: The frame row's columns :func:`~flowdir.video.results.summarize_rows` reads.
-_SUMMARY_KEYS = (
-    "t",
-    "dt",
-    "scope",
-    "direction_deg",
-    "speed",
-    "speed_unit",
-    "coherence",
-    "moving_area",
-    "direction_share",
-    "direction2_deg",
-    "direction2_share",
-    "still",
-    "camera_kind",
-    "camera_ambiguous",
-)
-
-
 def _expected_pairs(src: _Source) -> int | None:
     """The pairs a source will give with its start, end, step and max_frames (None: unknown)."""
     info, o = src.info, src.opts
@@ -669,8 +651,7 @@ def analyze_video(
     stage = ObjectStage(o.lines, reference=reference, count_bin=o.count_bin, tracking=o.objects)
     object_alerts: dict[int, AlertTracker] = {}
     annot = None
-    frame_rows: list[dict[str, Any]] = []  # what the summary reads of each frame row
-    object_speeds: list[dict[str, Any]] = []
+    summary_cols = SummaryColumns()  # what the summary reads of the rows (8 B a value)
     rows: list[dict[str, Any]] = []
     series: dict[str, list[float]] = {"t": [], "dt": [], "d": [], "s": [], "sm": []}
     problems: list[StreamProblem] = []
@@ -693,12 +674,8 @@ def analyze_video(
                 writer.write(prow)
             if obj_writer is not None and p.objects:  # type: ignore[attr-defined]
                 obj_writer.write(p.objects)  # type: ignore[attr-defined]
-            frame_rows.append({k: prow[0].get(k) for k in _SUMMARY_KEYS})
-            object_speeds.extend(
-                {"speed": r["speed"]}
-                for r in p.objects  # type: ignore[attr-defined]
-                if r.get("speed") is not None
-            )
+            summary_cols.append(prow[0])
+            summary_cols.add_objects(p.objects)  # type: ignore[attr-defined]
             if keep_rows:
                 rows.extend(prow)
             series["t"].append(p.t)
@@ -756,11 +733,11 @@ def analyze_video(
     if counts_out is not None:
         write_rows(counts_out, stage.count_rows(), columns=COUNT_COLUMNS)
     summary = summarize_rows(
-        frame_rows,
+        summary_cols,
         reference=reference,
         speed_unit=unit,
         events=[e for e in evs if e.scope == "frame"],
-        objects=object_speeds if o.objects else None,
+        objects=summary_cols.object_speeds if o.objects else None,
     )
     summary["alerts"] = len(evs)
     summary["object_alerts"] = len(tagged) - len(evs)

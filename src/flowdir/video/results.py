@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -271,17 +272,68 @@ def _weighted_quantile(x: NDArray, w: NDArray, q: float) -> float:
     return float(x[o][min(int(np.searchsorted(c, q * c[-1])), x.size - 1)])
 
 
-def _get(rows: Sequence[dict[str, Any]], key: str, default: float = math.nan) -> NDArray:
-    return np.array([default if r.get(key) is None else float(r[key]) for r in rows], dtype=float)
+#: The numeric columns the summary reads, and the value a missing one (None) stands for.
+_SUMMARY_NUMBERS = {
+    "t": math.nan,
+    "dt": 0.0,
+    "direction_deg": math.nan,
+    "speed": 0.0,
+    "coherence": math.nan,
+    "moving_area": math.nan,
+    "direction_share": 1.0,
+    "direction2_deg": math.nan,
+    "direction2_share": 0.0,
+}
+#: Its other columns, kept as they come (shared strings, bools, None).
+_SUMMARY_OTHERS = ("speed_unit", "still", "camera_kind", "camera_ambiguous")
+
+
+class SummaryColumns:
+    """The columns :func:`summarize_rows` reads of one scope's rows, gathered row by row.
+
+    A long clip's rows are not kept (``keep_rows=False``) but its summary needs them:
+    kept as per-pair dicts they cost ≈1 kB a pair (15 000 pairs in 10 minutes at
+    25 fps), as columns 8 bytes a value (numbers in ``array('d')``, the rest as list
+    slots to shared objects). ``object_speeds`` gathers the object rows' speeds.
+    """
+
+    def __init__(self, scope: str = "frame") -> None:
+        self.scope = scope
+        self.numbers = {k: array("d") for k in _SUMMARY_NUMBERS}
+        self.others: dict[str, list[Any]] = {k: [] for k in _SUMMARY_OTHERS}
+        self.has_still = False
+        self.object_speeds = array("d")
+
+    def __len__(self) -> int:
+        return len(self.numbers["t"])
+
+    def append(self, row: dict[str, Any]) -> None:
+        """Add one row (a row of another scope is left out)."""
+        if row.get("scope", "frame") != self.scope:
+            return
+        for k, col in self.numbers.items():
+            v = row.get(k)
+            col.append(_SUMMARY_NUMBERS[k] if v is None else float(v))
+        for k, lst in self.others.items():
+            lst.append(row.get(k))
+        self.has_still = self.has_still or "still" in row
+
+    def add_objects(self, rows: Sequence[dict[str, Any]]) -> None:
+        """Add the speeds of object rows (those without one are left out)."""
+        self.object_speeds.extend(float(r["speed"]) for r in rows if r.get("speed") is not None)
+
+    def column(self, key: str) -> NDArray:
+        """A numeric column as float64 (missing values as :data:`_SUMMARY_NUMBERS` says)."""
+        return np.array(self.numbers[key], dtype=float)
 
 
 def summarize_rows(
-    rows: Sequence[dict[str, Any]],
+    rows: Sequence[dict[str, Any]] | SummaryColumns,
     *,
     reference: str,
     speed_unit: str | None = None,
     events: Sequence[Any] = (),
-    objects: Sequence[dict[str, Any]] | None = None,
+    objects: Sequence[Any] | None = None,
     scope: str = "frame",
 ) -> dict[str, Any]:
     """The clip's summary from its rows (:data:`ROW_COLUMNS`; one scope), as a batch
@@ -305,20 +357,32 @@ def summarize_rows(
     ``kinds``: share of the time per kind, ``ambiguous_share``: share of moving
     pairs whose camera split was ambiguous); ``warnings``; ``alerts``;
     ``reference``, ``speed_unit``.
+
+    ``rows`` may be a :class:`SummaryColumns` already gathered (its own
+    ``object_speeds`` are then read, ``objects`` only says whether objects were on).
     """
-    rs = [r for r in rows if r.get("scope", "frame") == scope]
-    unit = speed_unit or (str(rs[0].get("speed_unit")) if rs else "px/s")
-    t_, dt_ = _get(rs, "t"), _get(rs, "dt", 0.0)
-    d1 = _get(rs, "direction_deg")
+    if isinstance(rows, SummaryColumns):
+        cols = rows
+    else:
+        cols = SummaryColumns(scope)
+        for r in rows:
+            cols.append(r)
+        if objects is not None:
+            cols.add_objects(objects)
+    n = len(cols)
+    _get = cols.column
+    unit = speed_unit or (str(cols.others["speed_unit"][0]) if n else "px/s")
+    t_, dt_ = _get("t"), _get("dt")
+    d1 = _get("direction_deg")
     moving = np.isfinite(d1)
-    if rs and any("still" in r for r in rs):
-        moving &= ~np.array([bool(r.get("still")) for r in rs])
-    area = _get(rs, "moving_area")
-    area = np.where(np.isfinite(area) & (area > 0), area, 1.0) if rs else area
+    if n and cols.has_still:
+        moving &= ~np.array([bool(v) for v in cols.others["still"]])
+    area = _get("moving_area")
+    area = np.where(np.isfinite(area) & (area > 0), area, 1.0) if n else area
     w = np.where(moving, area * dt_, 0.0)
-    share1 = _get(rs, "direction_share", 1.0)
+    share1 = _get("direction_share")
     share1 = np.where(np.isfinite(share1), share1, 1.0)
-    d2, share2 = _get(rs, "direction2_deg"), _get(rs, "direction2_share", 0.0)
+    d2, share2 = _get("direction2_deg"), _get("direction2_share")
     share2 = np.where(np.isfinite(d2) & np.isfinite(share2), share2, 0.0)
     ang = np.r_[d1[moving], d2[moving]]
     wm = np.r_[(w * share1)[moving], (w * share2)[moving]]
@@ -326,20 +390,20 @@ def summarize_rows(
     mean = circular.mean_angle(d1, weights=w, reference=reference)
     main = ms[0].direction if ms else mean.direction
     multi = len(ms) >= 2
-    coh = _get(rs, "coherence")
+    coh = _get("coherence")
     okc = moving & np.isfinite(coh)
-    spd = _get(rs, "speed", 0.0)
-    still_s = float(dt_[~moving].sum()) if rs else 0.0
-    moving_s = float(dt_[moving].sum()) if rs else 0.0
+    spd = _get("speed")
+    still_s = float(dt_[~moving].sum()) if n else 0.0
+    moving_s = float(dt_[moving].sum()) if n else 0.0
     total = still_s + moving_s
     kinds_t: dict[str, float] = {}
     amb = 0.0
     amb_kinds: dict[str, float] = {}  # what the ambiguous pairs were read as
-    for r, dti, mv in zip(rs, dt_, moving, strict=True):
-        k = r.get("camera_kind")
+    kinds, ambiguous = cols.others["camera_kind"], cols.others["camera_ambiguous"]
+    for k, a, dti, mv in zip(kinds, ambiguous, dt_, moving, strict=True):
         if k:
             kinds_t[str(k)] = kinds_t.get(str(k), 0.0) + float(dti)
-        if mv and r.get("camera_ambiguous"):
+        if mv and a:
             amb += float(dti)
             amb_kinds[str(k)] = amb_kinds.get(str(k), 0.0) + float(dti)
     cam_moving = sum(v for k, v in kinds_t.items() if k != "still")
@@ -364,13 +428,13 @@ def summarize_rows(
             f"camera split ambiguous in {100 * camera['ambiguous_share']:.0f} % of the moving "
             f"time: {why}"
         )
-    if rs and moving_s == 0:
+    if n and moving_s == 0:
         warnings.append("nothing moved: no direction or speed")
     elif multi:
         warnings.append("motion in several directions: the dominant direction is the main stream's")
     out: dict[str, Any] = {
-        "pairs": len(rs),
-        "duration_s": float(t_[-1] + dt_[-1] - t_[0]) if rs else 0.0,
+        "pairs": n,
+        "duration_s": float(t_[-1] + dt_[-1] - t_[0]) if n else 0.0,
         "still_s": still_s,
         "moving_s": moving_s,
         "moving_share": moving_s / total if total > 0 else 0.0,
@@ -394,7 +458,7 @@ def summarize_rows(
         "reference": reference,
     }
     if objects:
-        osp = np.array([float(o["speed"]) for o in objects if o.get("speed") is not None])
+        osp = np.array(cols.object_speeds, dtype=float)
         out["object_speed"] = float(np.median(osp)) if osp.size else None
     return out
 
