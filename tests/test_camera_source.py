@@ -188,3 +188,17 @@ def test_speed_is_right_when_frames_are_dropped(camera) -> None:
     second = np.append(first[1:], len(k) - 1)
     np.testing.assert_allclose(dt, (k[second] - k[first]) / fps, atol=1e-9)
     np.testing.assert_allclose(res.summary["speed"], 2.0 * fps, rtol=0.02)
+
+
+def test_max_frames_counts_the_frames_processed(camera) -> None:
+    """Stale frames dropped by a slow consumer do not use up ``max_frames``."""
+    cam = camera(gray_frames(80), 100.0)
+    src = open_source(0, max_frames=6)
+    pre = _Prefetch(src)
+    taken = []
+    for f in pre:
+        taken.append(f.index)
+        time.sleep(0.05)
+    pre.close()
+    assert len(taken) == 6 and taken == sorted(taken)
+    assert src.skipped["stale"] > 0 and len(cam.read_k) > 6

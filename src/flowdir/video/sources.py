@@ -158,6 +158,10 @@ class _Source:
         raise NotImplementedError
 
     def __iter__(self) -> Iterator[Frame]:
+        return self._kept(self.opts.max_frames)
+
+    def _kept(self, max_frames: int | None) -> Iterator[Frame]:
+        """The frames the range options keep, at most ``max_frames`` (None: all)."""
         o = self.opts
         seen = kept = 0
         for index, t, raw in self._frames():
@@ -175,7 +179,7 @@ class _Source:
             kept += 1
             if o.end is not None and t >= o.end - 1e-9:
                 return  # this frame closed the last pair that starts before `end`
-            if o.max_frames is not None and kept >= o.max_frames:
+            if max_frames is not None and kept >= max_frames:
                 return
 
 
@@ -530,11 +534,15 @@ class _Prefetch:
     _END = object()
 
     def __init__(self, it: Iterable[Any], depth: int = 4) -> None:
-        self._live = bool(getattr(it, "live", False))
-        self._skipped: dict[str, int] | None = getattr(it, "skipped", None)
+        live = it if isinstance(it, _Source) and it.live else None
+        self._live = live is not None
+        self._skipped = None if live is None else live.skipped
+        # a live source's max_frames counts the frames handed on, not the stale ones
+        self._limit = None if live is None else live.opts.max_frames
+        source = iter(it) if live is None else live._kept(None)
         self._q: queue.Queue[Any] = queue.Queue(1 if self._live else depth)
         self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, args=(iter(it),), daemon=True)
+        self._t = threading.Thread(target=self._run, args=(source,), daemon=True)
         self._t.start()
 
     def _latest(self, item: Any) -> None:
@@ -585,13 +593,15 @@ class _Prefetch:
                 continue
 
     def __iter__(self) -> Iterator[Any]:
-        while True:
+        handed = 0
+        while self._limit is None or handed < self._limit:
             item = self._q.get()
             if item is self._END:
                 return
             if isinstance(item, BaseException):
                 raise item
             yield item
+            handed += 1
 
     def close(self) -> None:
         self._stop.set()
