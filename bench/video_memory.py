@@ -58,12 +58,14 @@ WRAP = """
 import resource, subprocess, sys
 subprocess.run([sys.executable, "-m", "flowdir", "video", *sys.argv[1:], "--quiet"],
                check=True, stdout=subprocess.DEVNULL)
-print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+r = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(r.ru_maxrss, r.ru_utime + r.ru_stime)
 """
 
 
-def measure(clip: Path, method: str, out: Path, *extra: str) -> tuple[float, float]:
-    """Seconds and peak RSS (MB) of one ``flowdir video`` process."""
+def measure(clip: Path, method: str, out: Path, *extra: str) -> tuple[float, float, float]:
+    """Seconds, CPU seconds (user + system) and peak RSS (MB) of one ``flowdir video``
+    process (CPU time, unlike the wall time, holds on a machine others load too)."""
     t = time.perf_counter()
     p = subprocess.run(
         [sys.executable, "-c", WRAP, str(clip), "--method", method, "--out", str(out), *extra],
@@ -71,7 +73,8 @@ def measure(clip: Path, method: str, out: Path, *extra: str) -> tuple[float, flo
         capture_output=True,
         text=True,
     )
-    return time.perf_counter() - t, int(p.stdout.strip()) / 1024  # ru_maxrss is in kB
+    rss, cpu = p.stdout.split()
+    return time.perf_counter() - t, float(cpu), int(rss) / 1024  # ru_maxrss is in kB
 
 
 def slope(xs: list[float], ys: list[float]) -> float:
@@ -104,18 +107,19 @@ def main() -> None:
     rows = []
     for minutes, frames, path in clips:
         for name, extra in runs.items():
-            secs, mb = measure(path, args.method, args.workdir / "rows.parquet", *extra)
-            rows.append((name, minutes, frames, secs, frames / secs, mb))
-            print(f"  {path.name}{name}: {secs:.0f} s, peak {mb:.0f} MB", flush=True)
+            secs, cpu, mb = measure(path, args.method, args.workdir / "rows.parquet", *extra)
+            rows.append((name, minutes, frames, secs, frames / secs, cpu / frames * 1e3, mb))
+            print(f"  {path.name}{name}: {secs:.0f} s, {cpu:.0f} s CPU, {mb:.0f} MB", flush=True)
     print(f"\nflowdir video --method {args.method}, {W}×{H} at {args.fps} fps\n")
-    print("| run | minutes | frames | seconds | frames/s | peak RSS MB |")
-    print("|---|---|---|---|---|---|")
+    print("| run | minutes | frames | seconds | frames/s | CPU ms/frame | peak RSS MB |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| flowdir video{r[0]} | {r[1]:.2f} | {r[2]} | {r[3]:.1f} | {r[4]:.1f} | {r[5]:.0f} |"
+            f"| flowdir video{r[0]} | {r[1]:.2f} | {r[2]} | {r[3]:.1f} | {r[4]:.1f} | {r[5]:.0f} "
+            f"| {r[6]:.0f} |"
         )
     for name in runs:
-        pts = [(r[1], r[5]) for r in rows if r[0] == name]
+        pts = [(r[1], r[6]) for r in rows if r[0] == name]
         s = slope([m for m, _ in pts], [mb for _, mb in pts])
         at10 = pts[-1][1] + s * (10 - pts[-1][0])
         print(

@@ -475,7 +475,9 @@ def track(
             # for finish() to choose from the camera's recent confident verdicts
             fixed = scene_motion(prev.gray, cur.gray, flow, camera=None, reference=reference)
             alt = bundle(flow, prev, cur, fixed, before)
-        return flow, main, alt
+        # a finished pair waits in `in_flight` for its turn: without the annotated video
+        # its flow (16 MB at 1080p) is not needed any more
+        return (flow if keep_flow else None), main, alt
 
     frames = _Prefetch(src)
     pool = ThreadPoolExecutor(n_workers, thread_name_prefix="flowdir-pair")
@@ -653,7 +655,9 @@ def analyze_video(
     annot = None
     summary_cols = SummaryColumns()  # what the summary reads of the rows (8 B a value)
     rows: list[dict[str, Any]] = []
-    series: dict[str, list[float]] = {"t": [], "dt": [], "d": [], "s": [], "sm": []}
+    # the timeline's series, kept only where no rows are (5 list slots a pair otherwise)
+    series: dict[str, list[float]] = {"t": [], "d": [], "s": [], "sm": []}
+    pairs_done = 0
     problems: list[StreamProblem] = []
     trackers: dict[str, AlertTracker] = {}
     stopped = None
@@ -678,11 +682,12 @@ def analyze_video(
             summary_cols.add_objects(p.objects)  # type: ignore[attr-defined]
             if keep_rows:
                 rows.extend(prow)
-            series["t"].append(p.t)
-            series["dt"].append(p.dt)
-            series["d"].append(p.stats.dominant_direction)
-            series["s"].append(p.stats.speed_median)
-            series["sm"].append(p.smoothed_direction)
+            pairs_done += 1
+            if plot is not None and not keep_rows:
+                series["t"].append(p.t)
+                series["d"].append(p.stats.dominant_direction)
+                series["s"].append(p.stats.speed_median)
+                series["sm"].append(p.smoothed_direction)
             unit = p.stats.speed_unit
             if annotate is not None and p.frames is not None and p.flow is not None:
                 if annot is None:
@@ -753,7 +758,7 @@ def analyze_video(
         {
             "source": src.info.name,
             "method": o.method,
-            "fps_processed": len(series["t"]) / elapsed if elapsed > 0 else None,
+            "fps_processed": pairs_done / elapsed if elapsed > 0 else None,
             "seconds": elapsed,
             "stopped": stopped,
             "problem": str(problems[0]) if problems else None,
@@ -765,7 +770,7 @@ def analyze_video(
     if m_per_px is not None:
         summary["speed_m_s"] = summary["speed"] * m_per_px
         summary["speed_km_h"] = summary["speed"] * m_per_px * 3.6
-    if plot is not None and series["t"]:
+    if plot is not None and pairs_done:
         from .. import viz
 
         viz.timeline(
