@@ -648,7 +648,8 @@ def analyze_video(
         "flowdir.method": str(o.method),
         "flowdir.units": "source pixels (y down), px/s, px²",
     }
-    writer = RowWriter(out, ROW_COLUMNS, metadata=meta) if out else None
+    # Parquet row groups of 1024 rows: its writer holds a group's dicts (≈2 kB a row)
+    writer = RowWriter(out, ROW_COLUMNS, metadata=meta, group_rows=1024) if out else None
     obj_writer = RowWriter(objects_out, OBJECT_COLUMNS, metadata=meta) if objects_out else None
     stage = ObjectStage(o.lines, reference=reference, count_bin=o.count_bin, tracking=o.objects)
     object_alerts: dict[int, AlertTracker] = {}
