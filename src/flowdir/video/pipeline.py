@@ -545,6 +545,7 @@ def _warnings(src: _Source, o: AnalysisOptions) -> list[str]:
         words = {
             "repeated_timestamp": "the same time as the frame before",
             "out_of_order": "a time before the frame before",
+            "stale": "a newer camera frame waiting (processing behind the camera)",
         }
         why = ", ".join(f"{v} with {words.get(k, k)}" for k, v in sk.items())
         out.append(f"{sum(sk.values())} frame(s) skipped: {why}")
