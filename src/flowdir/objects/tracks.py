@@ -273,7 +273,9 @@ class Track:
             u = np.array([vx, vy]) / sp
             along, across = v @ u, v @ np.array([-u[1], u[0]])
             s_sp = float(np.std(along, ddof=1)) / math.sqrt(n)
-            s_dir = math.degrees(math.atan2(float(np.std(across, ddof=1)) / math.sqrt(n), sp))
+            # first order, as motion.compute's direction σ: across-track error / speed
+            s_rad = float(np.std(across, ddof=1)) / math.sqrt(n) / sp
+            s_dir = float(motion.to_degrees(s_rad, "rad"))
         else:
             s_sp, s_dir = self.last.speed_se, self.last.direction_se
         d = float(motion.direction(vx, vy, reference=self.reference)) if sp > 0 else math.nan
