@@ -252,13 +252,7 @@ def _local_movers(
         if ix == 0 and iy == 0 and cx is None:
             moved = f1[cell]
         else:
-            moved = cv2.remap(
-                f1,
-                bx[cell] + np.float32(ncx),
-                by[cell] + np.float32(ncy),
-                cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_REPLICATE,
-            )
+            moved = _sampled(f1, bx[cell], by[cell], ncx, ncy)
         core = blob & (cv2.absdiff(moved, tpl) > t)
         if np.count_nonzero(core) < lo:
             continue
@@ -284,22 +278,10 @@ def _local_movers(
         oy0, oy1 = max(gy0 - rr, 0), min(gy0 + hh + rr, h)
         ox0, ox1 = max(gx0 - rr, 0), min(gx0 + ww + rr, w)
         outer = (slice(oy0, oy1), slice(ox0, ox1))
-        wf = cv2.remap(
-            f1,
-            bx[outer] + np.float32(dx),
-            by[outer] + np.float32(dy),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
+        wf = _sampled(f1, bx[outer], by[outer], dx, dy)
         inner = (slice(gy0 - oy0, gy0 - oy0 + hh), slice(gx0 - ox0, gx0 - ox0 + ww))
         rd = cv2.blur(cv2.absdiff(wf, ref[outer]), kbox)[inner]
-        wb = cv2.remap(
-            ref,
-            bx[outer] - np.float32(dx),
-            by[outer] - np.float32(dy),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
+        wb = _sampled(ref, bx[outer], by[outer], -dx, -dy)
         rb = cv2.blur(cv2.absdiff(f1[outer], wb), kbox)[inner]
         rn = r_null[cell]
         e = np.float32(explained)
@@ -307,6 +289,17 @@ def _local_movers(
         # (the backward warp: the strip the object covers in frame 1)
         ok = ((rn - rd > t) & (rd < rn * e)) | ((rn - rb > t) & (rb < rn * e))
         mask[cell] |= ok & blob
+
+
+def _sampled(
+    img: NDArray[np.float32], bx: NDArray[np.float32], by: NDArray[np.float32], dx: float, dy: float
+) -> NDArray[np.float32]:
+    """``img`` sampled at the grid ``bx``, ``by`` moved by (dx, dy) (bilinear, edges
+    replicated)."""
+    return cv2.remap(
+        img, bx + np.float32(dx), by + np.float32(dy), cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )  # fmt: skip
 
 
 def _around(
