@@ -92,16 +92,29 @@ def _trimmed_sigma_of(d: NDArray[np.float32]) -> float:
     k = max(int(_TRIM * a.size) - 1, 0)
     q = np.partition(a, k)[k]
     inside = a[a <= q]
-    return float(np.sqrt(np.mean(inside * inside)) / _TRIM_FACTOR)
+    return float(np.sqrt(_mean32(inside * inside)) / _TRIM_FACTOR)
 
 
-def _every(a: NDArray, s: int, shape: tuple[int, int]) -> NDArray[np.float32]:
-    """``a[::s, ::s]`` as a contiguous float32 array of ``shape``: at an integer ratio
-    INTER_NEAREST reads pixel s·j exactly, several times faster than numpy's strided copy."""
-    h, w = shape
-    if s > 1 and a.shape == (h * s, w * s) and a.dtype == np.float32:
-        return cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
-    return np.ascontiguousarray(a[::s, ::s], np.float32)
+def _mean32(a: NDArray[np.float32]) -> np.float32:
+    """``a.mean()`` of a non-empty float32 array, bit for bit, without its dispatch
+    (numpy's own steps: the float32 pairwise ``add.reduce``, divided by the count in
+    float64, rounded to float32)."""
+    if a.dtype != np.float32:
+        return a.mean()
+    return np.float32(float(np.add.reduce(a, axis=None)) / a.size)
+
+
+def _every(a: NDArray, s: int, scale: np.float32 | None) -> NDArray[np.float32]:
+    """``a[::s, ::s]`` (times ``scale``, exact: a power of two) as a new contiguous
+    float32 array, in one strided pass (a full-resolution flow is read cold from
+    memory: numpy's strided read of the rows it needs beats INTER_NEAREST's resize
+    followed by a separate scaling pass)."""
+    sub = a[::s, ::s]
+    if scale is None:
+        return np.array(sub, np.float32)
+    if sub.dtype == np.float32:
+        return np.multiply(sub, scale)
+    return np.multiply(sub.astype(np.float32), scale)
 
 
 class FlowGrid:
@@ -135,14 +148,10 @@ class FlowGrid:
         """(fx, fy, valid) at cells (k·i, k·j); k = 1 is the whole grid."""
         hit = self._lat.get(k)
         if hit is None:
-            h, w = self.shape
             s = self.step * k
-            shape = (-(-h // k), -(-w // k))
-            gx = _every(np.asarray(self.dx), s, shape)
-            gy = _every(np.asarray(self.dy), s, shape)
-            if self.step > 1:
-                gx *= self._scale
-                gy *= self._scale
+            scale = self._scale if self.step > 1 else None
+            gx = _every(np.asarray(self.dx), s, scale)
+            gy = _every(np.asarray(self.dy), s, scale)
             v = None if self._valid is None else self._valid[::s, ::s]
             hit = self._lat[k] = (gx, gy, v)
         return hit
@@ -216,8 +225,15 @@ def _local_movers(
     sub = changed[y : y + bh, x : x + bw]
     # Blobs are labelled on the changed cells grown by 2: a flat object's leading and
     # trailing edges change while its inside does not, and they are one mover.
+    # (uint16 labels where they cannot overflow: the same labels and stats, and
+    # OpenCV's statistics pass takes a third of its int32 one's time. Each blob holds
+    # a 3 × 3 block of the dilation (a box at least 3 cells each way), blocks of
+    # distinct blobs do not touch, so their 4 × 4 extensions are disjoint: at most
+    # (bh + 1)(bw + 1) / 16 blobs; and never more than bh · bw.)
+    few = bh * bw < 65535 or (min(bh, bw) >= 3 and (bh + 1) * (bw + 1) // 16 < 65534)
+    ltype = cv2.CV_16U if few else cv2.CV_32S
     n, lab, stats, _ = cv2.connectedComponentsWithStats(
-        cv2.dilate(sub.view(np.uint8), np.ones((5, 5), np.uint8)), connectivity=8
+        cv2.dilate(sub.view(np.uint8), np.ones((5, 5), np.uint8)), connectivity=8, ltype=ltype
     )
     if n <= 1:
         return

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import motion
-from ._cells import FlowGrid, _base, _dot, _median, _trimmed_sigma
+from ._cells import FlowGrid, _base, _dot, _mean32, _median, _trimmed_sigma
 
 __all__ = ["CAMERA_STILL_PX", "CameraMotion", "camera_components", "classify_camera"]
 
@@ -280,7 +280,7 @@ def _translation(
             borderMode=cv2.BORDER_REPLICATE,
         ).ravel()
         r = wf - ref
-        r -= np.float32(r.mean())  # an offset change is no motion
+        r -= _mean32(r)  # an offset change is no motion (r.mean(), bit for bit)
         keep = np.abs(r) <= max(3.0 * _trimmed_sigma(r), 1.0)  # movers out
         ak, bk, rk = a[keep], b[keep], r[keep]
         m = np.array([[_dot(ak, ak), _dot(ak, bk)], [_dot(ak, bk), _dot(bk, bk)]], np.float64)
@@ -443,7 +443,8 @@ def _spread(cells: NDArray[np.bool_]) -> bool:
     h, w = cells.shape
     qs = [cells[: h // 2, : w // 2], cells[: h // 2, w // 2 :], cells[h // 2 :, : w // 2]]
     qs.append(cells[h // 2 :, w // 2 :])
-    return sum(float(q.mean()) >= 0.005 for q in qs if q.size) >= 3
+    # (count / size: q.mean() bit for bit, an exact count divided once)
+    return sum(np.count_nonzero(q) / q.size >= 0.005 for q in qs if q.size) >= 3
 
 
 def _camera_from(

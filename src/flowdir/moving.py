@@ -59,6 +59,7 @@ from ._cells import (
     FlowGrid,
     _base,
     _local_movers,
+    _mean32,
     _scratch,
     _trimmed_sigma,
     _trimmed_sigma_of,
@@ -179,29 +180,29 @@ def _fit_gain(x: NDArray[np.float32], y: NDArray[np.float32]) -> tuple[float, fl
     """Robust least squares y ≈ g·x + o of two samples (1-D; two passes, outliers out).
 
     The float32 arithmetic of ``xs.var()``, ``xs.mean()`` and ``ys.mean()``, each
-    computed once."""
+    computed once (:func:`flowdir._cells._mean32`: ``mean()`` bit for bit)."""
     keep = None
     g, o = 1.0, 0.0
     for _ in range(2):
         xs, ys = (x, y) if keep is None else (x[keep], y[keep])
         if xs.size < 16:
             break
-        mx = xs.mean()
+        mx = _mean32(xs)
         dx = xs - mx
-        vx = np.multiply(dx, dx).mean()  # xs.var(), operation for operation
+        vx = _mean32(np.multiply(dx, dx))  # xs.var(), operation for operation
         if vx < 1.0:  # a flat frame: only the offset is defined
             g, o = 1.0, float(np.median(ys - xs))
         else:
-            my = ys.mean()
+            my = _mean32(ys)
             dx *= ys - my
-            g = float(dx.mean() / vx)
+            g = float(_mean32(dx) / vx)
             g = min(max(g, 0.5), 2.0)
             o = float(my - g * mx)
         r = x * g
         r += o
         np.subtract(y, r, out=r)
         np.abs(r, out=r)
-        keep = r <= max(4.0 * float(r.mean()), 2.0)
+        keep = r <= max(4.0 * float(_mean32(r)), 2.0)
     return g, o
 
 
