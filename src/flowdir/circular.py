@@ -378,29 +378,42 @@ def modes(
     half = min(int(math.ceil(3 * sig)), bins // 2)
     off = np.arange(-half, half + 1)
     kern = np.exp(-0.5 * (off / max(sig, 1e-9)) ** 2)
+    # the wrapped smoothing as sums of shifted slices of the wrapped histogram: the
+    # np.roll(hist, o) terms, added in the same order (so the same sums), without a roll
+    wrapped = np.concatenate([hist[bins - half :], hist, hist[:half]])
     sm = np.zeros(bins)
     for o, kv in zip(off, kern, strict=True):
-        sm += kv * np.roll(hist, o)
-    peaks = [
-        i for i in range(bins) if sm[i] > 0 and sm[i] >= sm[i - 1] and sm[i] > sm[(i + 1) % bins]
-    ]
+        sm += kv * wrapped[half - o : half - o + bins]
+    peaks = np.flatnonzero((sm > 0) & (sm >= np.roll(sm, 1)) & (sm > np.roll(sm, -1))).tolist()
     if not peaks:
         peaks = [int(np.argmax(sm))]
     centers = [(i + 0.5) * width for i in peaks]
     sep = math.radians(min_separation)
 
-    def assign(cs: list[float]) -> NDArray[np.int64]:
-        # the circular distance by one subtraction (theta and the centres are in
-        # [0, 2π)): half the cost of complex exponentials on a video pair's samples
-        d = np.abs(theta[:, None] - np.asarray(cs)[None, :])
-        return np.argmin(np.minimum(d, 2 * np.pi - d), axis=1)
+    def assign(cs: list[float]) -> NDArray[np.intp]:
+        # The nearest centre is one of the two that enclose an angle on the circle:
+        # found by a binary search among the sorted centres, then the circular distance
+        # (one subtraction: theta and the centres are in [0, 2π)) to those two alone,
+        # the lower index on a tie, as an argmin over every centre would choose.
+        c = np.asarray(cs)
+        if c.size == 1:
+            return np.zeros(theta.size, np.intp)
+        order = np.argsort(c, kind="stable")
+        pos = np.searchsorted(c[order], theta)
+        lo, hi = order[pos - 1], order[pos % c.size]  # pos − 1 = −1 wraps to the last
+        dl = np.abs(theta - c[lo])
+        dl = np.minimum(dl, 2 * np.pi - dl)
+        dh = np.abs(theta - c[hi])
+        dh = np.minimum(dh, 2 * np.pi - dh)
+        return np.where(dh < dl, hi, np.where(dl < dh, lo, np.minimum(lo, hi)))
 
+    wux, wuy = wk * ux, wk * uy  # the members' weighted unit vectors, for their means
     while True:
         lab = assign(centers)
         share = np.bincount(lab, weights=wk, minlength=len(centers)) / total
         # means of the members: the centres move to the data
-        cx = np.bincount(lab, weights=wk * ux, minlength=len(centers))
-        cy = np.bincount(lab, weights=wk * uy, minlength=len(centers))
+        cx = np.bincount(lab, weights=wux, minlength=len(centers))
+        cy = np.bincount(lab, weights=wuy, minlength=len(centers))
         centers = [
             float(np.mod(math.atan2(y, x), 2 * np.pi)) if (x or y) else c
             for x, y, c in zip(cx, cy, centers, strict=True)
