@@ -305,6 +305,12 @@ class _Sampled:
 
     The grid's dx, dy (and valid, moving) are contiguous copies of every ``sample``-th
     pixel, made once: each scope's statistics then gather from small dense arrays.
+
+    ``moving`` (on a ``moving_step`` grid) is what moves on screen; ``relative``, what
+    moves against a moving camera's motion (the video's evidence, judged on the frames
+    against the camera null): the objects' statistics then read those cells alone,
+    not every cell whose flow departs from the fitted model by the flow's noise floor
+    (a fit's own error on a pan is above that floor on most of the frame).
     """
 
     def __init__(
@@ -314,6 +320,7 @@ class _Sampled:
         moving: NDArray[np.bool_] | None = None,
         moving_step: int = 1,
         use_valid: bool = True,
+        relative: NDArray[np.bool_] | None = None,
     ) -> None:
         k = int(sample)
         if k < 1:
@@ -327,6 +334,9 @@ class _Sampled:
         valid = flow.valid if use_valid else None
         self.valid = None if valid is None else np.ascontiguousarray(valid[::k, ::k])
         self.moving = None if moving is None else _moving_on(moving, moving_step, flow.shape, k)
+        self.relative = (
+            self.moving if relative is None else _moving_on(relative, moving_step, flow.shape, k)
+        )
 
     def _selection(self, region: Region | None) -> tuple[NDArray[np.bool_] | None, int]:
         """As :meth:`FlowField._selection`, on this grid."""
@@ -369,12 +379,13 @@ class _Sampled:
             )
         if cam is None:
             return dataclasses.replace(out, camera=None, objects=None)
-        if mov is not None and not mov.any():
+        rel = self.relative
+        if rel is not None and not rel.any():
             ox, oy = dx, dy  # nothing moves: the camera's flow is never read
         else:
             cx, cy = cam.flow(dx.shape, step=k)
             ox, oy = dx - cx, dy - cy
-        objects = _stats(ox, oy, sel, n_region, floor, dt, reference, units, mov, k)
+        objects = _stats(ox, oy, sel, n_region, floor, dt, reference, units, rel, k)
         if objects.moving_area < min_area:
             objects = objects.still()
         return dataclasses.replace(out, camera=cam, objects=objects)

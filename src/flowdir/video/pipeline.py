@@ -319,6 +319,7 @@ def track(
             stats_step,
             moving=None if moves else evidence.mask,
             moving_step=evidence.step,
+            relative=evidence.mask,
         )
         stats = grid.statistics(reference=reference, noise_floor=nf, camera=cam)
         per_region = {
