@@ -114,6 +114,15 @@ def flow_to_color(
     # the reference code takes atan2(−v, −u)/π: the direction of (−u, −v) measured
     # clockwise from right in image axes, i.e. reference right-cw of the negated flow
     a = np.nan_to_num(motion.direction(-dx, -dy, reference="right-cw", units="rad")) / math.pi
+    out = _wheel_colors(a, rad)
+    if valid is not None:
+        out[~np.asarray(valid, bool)] = 0
+    return out
+
+
+def _wheel_colors(a: NDArray[np.float64], rad: NDArray[np.float64]) -> RGB:
+    """The wheel's colours (uint8 RGB) of directions ``a`` (atan2(−v, −u) / π, in
+    (−1, 1]) at lengths ``rad`` (1: full saturation; beyond, darker)."""
     ncols = len(_WHEEL)
     fk = (a + 1) / 2 * (ncols - 1)
     k0 = np.floor(fk).astype(int)
@@ -122,10 +131,32 @@ def flow_to_color(
     col = ((1 - f) * _WHEEL[k0] + f * _WHEEL[k1]) / 255.0
     r = rad[..., None]
     col = np.where(r <= 1, 1 - r * (1 - col), col * 0.75)  # out of range: darker
-    out = np.floor(255 * col).astype(np.uint8)
-    if valid is not None:
-        out[~np.asarray(valid, bool)] = 0
-    return out
+    return np.floor(255 * col).astype(np.uint8)
+
+
+def _arrow_colors(u: NDArray[np.float64], v: NDArray[np.float64], top: float) -> RGB:
+    """:func:`flow_to_color` of 1-D displacements that all have a length (> 0 px) and a
+    finite ``top`` > 0, without the checks and the chunked kernel of
+    :func:`motion.direction` (the same float64 operations, so the same colours: the
+    arrows are a few hundred a frame, where the checks cost more than the arithmetic)."""
+    rad = np.hypot(u, v) / top
+    a = np.arctan2(-v, -u)
+    a[a <= -math.pi] = math.pi  # atan2's −π is +π in the half-open range, as motion's
+    return _wheel_colors(a / math.pi, rad)
+
+
+def _percentile95(x: NDArray) -> float:
+    """``float(np.percentile(x, 95))`` of a 1-D float array without NaN (numpy's linear
+    method: the two neighbours by partition, its interpolation in x's dtype)."""
+    n = x.size
+    vi = (n - 1) * 0.95
+    lo = int(math.floor(vi))
+    hi = min(lo + 1, n - 1)
+    g = vi - lo
+    part = np.partition(x, [lo, hi] if hi != lo else lo)
+    a, b = part[lo], part[hi]
+    d = b - a
+    return float(b - d * (1 - g)) if g >= 0.5 else float(a + d * g)
 
 
 def color_legend(size: int = 151, *, reference: str = "right-ccw") -> RGB:
@@ -220,7 +251,7 @@ def _draw_arrows(img: RGB, flow: FlowField, step: int, scale: float | None, floo
         return 1.0 if scale is None else scale
     u, v, length = u[keep].astype(np.float64), v[keep].astype(np.float64), length[keep]
     if scale is None:
-        p95 = float(np.percentile(length, 95))
+        p95 = _percentile95(length)
         scale = 0.9 * step / p95 if p95 > 0 else 1.0
     x0, y0 = xs[keep].astype(np.float64), ys[keep].astype(np.float64)
     shafts, heads = _arrow_polylines(x0, y0, x0 + scale * u, y0 + scale * v)
@@ -228,7 +259,7 @@ def _draw_arrows(img: RGB, flow: FlowField, step: int, scale: float | None, floo
     # barb, tip, barb, tip, tail: drawing tip → barb twice changes no pixel of a LINE_8 line
     path = np.concatenate([heads, heads[:, 1:2], shafts[:, :1]], axis=1)
     cv2.polylines(img, (path + (1 << (_SHIFT - 1))) >> _SHIFT, False, (0, 0, 0), 2, cv2.LINE_8)
-    colors = flow_to_color(u, v, max_flow=float(length.max())).astype(np.int32) * 3 // 4
+    colors = _arrow_colors(u, v, float(length.max())).astype(np.int32) * 3 // 4
     q = colors // 16
     key = q[:, 0] * 256 + q[:, 1] * 16 + q[:, 2]
     order = np.argsort(key, kind="stable")
