@@ -178,6 +178,72 @@ class FlowGrid:
         return gx, gy, None if self._valid is None else self._valid[sl]
 
 
+def _flow_tests(
+    m: NDArray[np.bool_],
+    rf: NDArray[np.float32],
+    rn: NDArray[np.float32],
+    fx: NDArray[np.float32],
+    fy: NDArray[np.float32],
+    cx: Any,
+    cy: Any,
+    sl: tuple[slice, slice],
+    explained: float,
+    mf: np.float32,
+) -> None:
+    """Criteria 2 and 3 of :func:`flowdir.moving.motion_mask` on the cells of ``m``
+    (the box ``sl`` of the grid) that passed the first: clears in place those whose
+    flow residual ``rf`` is not below ``explained`` × the null residual ``rn``, or
+    whose flow (``fx``, ``fy``, cells per pair) is within ``mf`` cells of the null's
+    (``cx``, ``cy``: None, scalars or whole-grid arrays).
+    """
+    e = np.float32(explained)
+    cells = m.shape
+    if 4 * int(np.count_nonzero(m)) < m.size:
+        # few cells pass the first test (a pan's scattered interpolation changes):
+        # the other two are asked of those cells alone, each cell's own float32
+        # arithmetic as on the whole box
+        ii, jj = np.nonzero(m)
+        ok = rf[ii, jj] < rn[ii, jj] * e
+        ux, uy = fx[ii, jj], fy[ii, jj]
+        if cx is not None:
+            ux = ux - (cx[sl][ii, jj] if np.ndim(cx) else cx)
+        if cy is not None:
+            uy = uy - (cy[sl][ii, jj] if np.ndim(cy) else cy)
+        u2 = ux * ux
+        u2 += uy * uy
+        ok &= u2 > mf * mf
+        bad = ~ok
+        m[ii[bad], jj[bad]] = False
+    else:
+        a = _scratch(0, cells)  # (free again: the caller's first-test difference)
+        b = np.less(rf, np.multiply(rn, e, out=a), out=_scratch(0, cells, bool))
+        m &= b
+        ux = fx if cx is None else np.subtract(fx, cx[sl] if np.ndim(cx) else cx, out=a)
+        uy = (
+            fy
+            if cy is None
+            else np.subtract(fy, cy[sl] if np.ndim(cy) else cy, out=_scratch(1, cells))
+        )
+        u2 = np.multiply(ux, ux, out=_scratch(2, cells))
+        u2 += np.multiply(uy, uy, out=_scratch(4, cells))
+        m &= np.greater(u2, mf * mf, out=b)
+
+
+def _framed(
+    values: NDArray[np.float32], shape: tuple[int, int], sl: tuple[slice, slice]
+) -> NDArray[np.float32]:
+    """A new ``shape`` array holding ``values`` at ``sl`` and NaN around them (each
+    cell written once)."""
+    out = np.empty(shape, np.float32)
+    out[sl] = values
+    (y0, y1), (x0, x1) = (sl[0].start, sl[0].stop), (sl[1].start, sl[1].stop)
+    out[:y0] = np.nan
+    out[y1:] = np.nan
+    out[y0:y1, :x0] = np.nan
+    out[y0:y1, x1:] = np.nan
+    return out
+
+
 #: Blobs of changed cells (on the evidence grid) that :func:`_local_movers` examines:
 #: at least ``_LOCAL_CELLS[0]`` cells (a 6 × 6 px mover at step 2), at most
 #: ``_LOCAL_CELLS[1]`` (of the blob grown by 2: an 80 × 80 px box; larger movers have

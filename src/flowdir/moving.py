@@ -58,6 +58,8 @@ from ._cells import (
     MIN_NOISE,
     FlowGrid,
     _base,
+    _flow_tests,
+    _framed,
     _local_movers,
     _mean32,
     _scratch,
@@ -494,24 +496,12 @@ def _evidence(
         if shape == (h, w):
             r_flow = rf
         else:
-            r_flow = np.full((h, w), np.nan, np.float32)
-            r_flow[sl] = rf[inner]
+            r_flow = _framed(rf[inner], (h, w), sl)
         rf, fx, fy, rn = rf[inner], fx[inner], fy[inner], r_null[sl]
         cells = (bh, bw)
         a = np.subtract(rn, rf, out=_scratch(0, cells))
         m = np.greater(a, t, out=mask[sl])
-        b = np.less(rf, np.multiply(rn, np.float32(explained), out=a), out=_scratch(0, cells, bool))
-        m &= b
-        ux = fx if cx is None else np.subtract(fx, cx[sl] if np.ndim(cx) else cx, out=a)
-        uy = (
-            fy
-            if cy is None
-            else np.subtract(fy, cy[sl] if np.ndim(cy) else cy, out=_scratch(1, cells))
-        )
-        u2 = np.multiply(ux, ux, out=_scratch(2, cells))
-        u2 += np.multiply(uy, uy, out=_scratch(4, cells))
-        mf = np.float32(min_flow / step)
-        m &= np.greater(u2, mf * mf, out=b)
+        _flow_tests(m, rf, rn, fx, fy, cx, cy, sl, explained, np.float32(min_flow / step))
     if r_flow is None:
         r_flow = np.full((h, w), np.nan, np.float32)
     if bw and bh:
