@@ -79,14 +79,9 @@ class CameraMotion:
         With ``step`` k the grid samples every k-th pixel: cell (i, j) is pixel (k·j, k·i).
         """
         m = np.asarray(self.matrix)
-        if self.model != "homography" or (m[2, 0] == 0 and m[2, 1] == 0 and m[2, 2] == 1):
-            # affine: (A − I)·x + t, as broadcast sums of a row and a column (float32)
-            h, w = shape
-            x = (np.arange(w, dtype=np.float64) * step)[None, :]
-            y = (np.arange(h, dtype=np.float64) * step)[:, None]
-            ox = ((m[0, 0] - 1) * x).astype(np.float32) + (m[0, 1] * y + m[0, 2]).astype(np.float32)
-            oy = (m[1, 0] * x).astype(np.float32) + ((m[1, 1] - 1) * y + m[1, 2]).astype(np.float32)
-            return ox, oy
+        parts = self._affine_parts(shape, step)
+        if parts is not None:
+            return parts[0] + parts[1], parts[2] + parts[3]
         xs, ys = _grid(shape, step)
         px = m[0, 0] * xs + m[0, 1] * ys + m[0, 2]
         py = m[1, 0] * xs + m[1, 1] * ys + m[1, 2]
@@ -94,6 +89,23 @@ class CameraMotion:
             pw = m[2, 0] * xs + m[2, 1] * ys + m[2, 2]
             px, py = px / pw, py / pw
         return (px - xs).astype(np.float32), (py - ys).astype(np.float32)
+
+    def _affine_parts(self, shape: tuple[int, int], step: int = 1) -> tuple[NDArray, ...] | None:
+        """An affine model's :meth:`flow` as broadcast sums of a row and a column
+        (float32): (x row, x column, y row, y column), or None for a homography."""
+        m = np.asarray(self.matrix)
+        if self.model == "homography" and not (m[2, 0] == 0 and m[2, 1] == 0 and m[2, 2] == 1):
+            return None
+        # affine: (A − I)·x + t
+        h, w = shape
+        x = (np.arange(w, dtype=np.float64) * step)[None, :]
+        y = (np.arange(h, dtype=np.float64) * step)[:, None]
+        return (
+            ((m[0, 0] - 1) * x).astype(np.float32),
+            (m[0, 1] * y + m[0, 2]).astype(np.float32),
+            (m[1, 0] * x).astype(np.float32),
+            ((m[1, 1] - 1) * y + m[1, 2]).astype(np.float32),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -404,9 +416,13 @@ def _expansion(
     sel = cells[::k, ::k]
     if np.count_nonzero(sel) < 50:
         return None
-    ys, xs = np.nonzero(sel)
+    # (flat indices, C order: np.nonzero's cells and boolean indexing's values, in
+    # the same order, at a fraction of the 2-D nonzero's cost)
+    idx = np.flatnonzero(sel)
+    ys, xs = np.divmod(idx, sel.shape[1])
     xs, ys = (xs * (k * spacing)).astype(np.float64), (ys * (k * spacing)).astype(np.float64)
-    u, v = fx[::k, ::k][sel].astype(np.float64), fy[::k, ::k][sel].astype(np.float64)
+    u = np.take(fx[::k, ::k], idx).astype(np.float64)
+    v = np.take(fy[::k, ::k], idx).astype(np.float64)
     mag = np.hypot(u, v)
     nx, ny = -v / mag, u / mag
     wgt = mag

@@ -544,7 +544,12 @@ def _null_motion(
     if camera is None:
         return None, None
     if isinstance(camera, CameraMotion):
-        cx, cy = camera.flow((h, w), step)  # fresh arrays: divided in place
+        parts = camera._affine_parts((h, w), step)
+        if parts is None:
+            cx, cy = camera.flow((h, w), step)  # fresh arrays: divided in place
+        else:  # camera.flow's sums, in this thread's scratch arrays (no page faults)
+            cx = np.add(parts[0], parts[1], out=_scratch(5, (h, w)))
+            cy = np.add(parts[2], parts[3], out=_scratch(6, (h, w)))
         cx /= np.float32(step)
         cy /= np.float32(step)
         return cx, cy
