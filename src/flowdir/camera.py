@@ -196,8 +196,10 @@ def _fit_camera(
     dt: float | None,
     pixel_step: int,
     full_shape: tuple[int, int],
+    scale: np.float32 | None = None,
 ) -> CameraMotion | None:
-    """RANSAC fit of the global motion; (dx, dy) sample every ``pixel_step``-th pixel."""
+    """RANSAC fit of the global motion; (dx, dy) sample every ``pixel_step``-th pixel
+    (times ``scale`` where given: only the cells the fit reads are scaled)."""
     h, w = dx.shape
     step = max(1, int(math.sqrt(h * w / 800)))  # ~800 samples: plenty for 6–8 parameters
     sl = (slice(step // 2, h, step), slice(step // 2, w, step))
@@ -208,6 +210,8 @@ def _fit_camera(
         gx, gy = dx[sl][keep], dy[sl][keep]
     else:
         ys, xs, gx, gy = ys.ravel(), xs.ravel(), dx[sl].ravel(), dy[sl].ravel()
+    if scale is not None:
+        gx, gy = gx * scale, gy * scale
     if xs.size < 12:
         return None
     src = np.stack([xs, ys], 1).astype(np.float32) * pixel_step
@@ -419,20 +423,21 @@ def _expansion(
     # (flat indices, C order: np.nonzero's cells and boolean indexing's values, in
     # the same order, at a fraction of the 2-D nonzero's cost)
     idx = np.flatnonzero(sel)
-    ys, xs = np.divmod(idx, sel.shape[1])
-    xs, ys = (xs * (k * spacing)).astype(np.float64), (ys * (k * spacing)).astype(np.float64)
     u = np.take(fx[::k, ::k], idx).astype(np.float64)
     v = np.take(fy[::k, ::k], idx).astype(np.float64)
     mag = np.hypot(u, v)
     nx, ny = -v / mag, u / mag
     wgt = mag
     wx, wy = wgt * nx, wgt * ny
-    a = np.array([[_dot(wx, nx), _dot(wx, ny)], [_dot(wx, ny), _dot(wy, ny)]])
-    c = nx * xs + ny * ys
-    rhs = np.array([_dot(wx, c), _dot(wy, c)])
+    axy = _dot(wx, ny)
+    a = np.array([[_dot(wx, nx), axy], [axy, _dot(wy, ny)]])
     ev = np.linalg.eigvalsh(a)
     if ev[0] < 0.05 * ev[1]:
-        return None
+        return None  # parallel flow lines (a pan): decided before the cells' positions
+    ys, xs = np.divmod(idx, sel.shape[1])
+    xs, ys = (xs * (k * spacing)).astype(np.float64), (ys * (k * spacing)).astype(np.float64)
+    c = nx * xs + ny * ys
+    rhs = np.array([_dot(wx, c), _dot(wy, c)])
     foe = np.linalg.solve(a, rhs)
     if not (-0.25 * w <= foe[0] <= 1.25 * w and -0.25 * h <= foe[1] <= 1.25 * h):
         return None
@@ -535,8 +540,8 @@ def _decide(
 
     def fit() -> CameraMotion | None:
         return _fit_camera(
-            fx * np.float32(step),
-            fy * np.float32(step),
+            fx,
+            fy,
             textured,
             camera,  # type: ignore[arg-type]
             max(2.0 * still_flow, 1.0),
@@ -545,6 +550,7 @@ def _decide(
             dt,
             step * kk,
             full,
+            np.float32(step),  # flow in px per pair
         )
 
     if camera is not None and n_tex >= 24 and share < 0.6:
