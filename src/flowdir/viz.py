@@ -10,6 +10,7 @@ import functools
 import io
 import math
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -27,7 +28,9 @@ from .overlay import (
     _camera_note,
     _dial,
     _dial_geometry,
+    _line_specs,
     _polyarrows,
+    _track_data,
     draw_lines,
     draw_tracks,
     track_color,
@@ -36,6 +39,7 @@ from .overlay import (
 __all__ = [
     "PYPLOT_LOCK",
     "annotate_frame",
+    "annotation",
     "arrows",
     "color_legend",
     "draw_lines",
@@ -233,20 +237,33 @@ def _arrow_grid(h: int, w: int, step: int) -> tuple[NDArray[np.intp], NDArray[np
     return ys, xs
 
 
-def _draw_arrows(img: RGB, flow: FlowField, step: int, scale: float | None, floor: float) -> float:
-    """Draw the flow's arrows onto ``img`` in place; returns the scale used.
+_Samples = tuple[NDArray[np.intp], NDArray[np.intp], NDArray, NDArray, NDArray | None]
+
+
+def _arrow_samples(flow: FlowField, step: int) -> _Samples:
+    """The flow at the arrows' grid points: rows, columns, dx, dy and valid (or None),
+    copies a few hundred long, all that the arrows read of the flow."""
+    h, w = flow.shape
+    ys, xs = _arrow_grid(h, w, step)
+    valid = None if flow.valid is None else flow.valid[ys, xs]
+    return ys, xs, flow.dx[ys, xs], flow.dy[ys, xs], valid
+
+
+def _draw_arrows(
+    img: RGB, samples: _Samples, step: int, scale: float | None, floor: float
+) -> float:
+    """Draw the flow's arrows (:func:`_arrow_samples`) onto ``img`` in place; returns the
+    scale used.
 
     Each arrow is drawn dark and wide, then in its direction's colour (a touch darker
     than the wheel); arrows of about the same colour are drawn in one call. Few calls
     with whole arrays, not a call per arrow: the video draws this on every pair.
     """
-    h, w = flow.shape
-    ys, xs = _arrow_grid(h, w, step)
-    u, v = flow.dx[ys, xs], flow.dy[ys, xs]
+    ys, xs, u, v, valid = samples
     length = np.hypot(u, v)
     keep = length > floor
-    if flow.valid is not None:
-        keep &= flow.valid[ys, xs]
+    if valid is not None:
+        keep &= valid
     if not keep.any():
         return 1.0 if scale is None else scale
     u, v, length = u[keep].astype(np.float64), v[keep].astype(np.float64), length[keep]
@@ -304,7 +321,7 @@ def arrows(
     step = step or max(12, min(flow.shape) // 20)
     floor = flow.noise_floor() if noise_floor is None else noise_floor
     img = (img.astype(np.float32) * 0.75 + 64).astype(np.uint8)  # fade so arrows stand out
-    scale = _draw_arrows(img, flow, step, scale, floor)
+    scale = _draw_arrows(img, _arrow_samples(flow, step), step, scale, floor)
     return _caption(
         img,
         [
@@ -345,20 +362,88 @@ def annotate_frame(
     Drawn on one copy of the frame; what does not change between frames (the dial, the
     lines) is drawn once and blended on its own pixels.
     """
+    return annotation(
+        frame, flow, stats, t=t, alert=alert, step=step, scale=scale, tracks=tracks,
+        lines=lines, line_counts=line_counts, still=still, reference=reference,
+        coords_scale=coords_scale,
+    )()  # fmt: skip
+
+
+def annotation(
+    frame: NDArray,
+    flow: FlowField,
+    stats: FlowStats,
+    *,
+    t: float | None = None,
+    alert: bool = False,
+    step: int | None = None,
+    scale: float | None = None,
+    tracks: Any = (),
+    lines: Any = (),
+    line_counts: Any = None,
+    still: bool | None = None,
+    reference: str | None = None,
+    coords_scale: float = 1.0,
+) -> Callable[[], RGB]:
+    """:func:`annotate_frame` in two steps: what it reads, read now; the drawing, when the
+    returned function is called (in another thread, say), with no argument.
+
+    What changes after the call is read now: the flow at the arrows' grid points (the
+    whole flow is not kept), the tracks' ids, boxes, trails and velocities, the lines'
+    counts so far. The frame and the statistics are kept as they are: they must not
+    change before the drawing (a pipeline's colour frames and FlowStats do not).
+    """
+    h, w = np.shape(frame)[:2]
+    if (h, w) != flow.shape:
+        raise FlowdirError(f"frame is {w}×{h} but the flow is {flow.shape[1]}×{flow.shape[0]}")
+    still = not stats.moving if still is None else bool(still)
+    step = step or max(24, min(h, w) // 12)
+    samples = None if still else _arrow_samples(flow, step)
+    snap = []  # a track's box, trail and velocity change with the next pairs
+    for tid, box, trail, vel in map(_track_data, tracks):
+        snap.append({"id": tid, "box": box, "trail": list(trail), "velocity": vel})
+    specs = _line_specs(lines) if lines else ()
+    counts = line_counts
+    if counts is None and hasattr(lines, "counts"):
+        counts = lines
+    if counts is not None and specs:
+        get = counts.counts if hasattr(counts, "counts") else counts.get
+        counts = {n: get(n) for n, *_ in specs}
+    return functools.partial(
+        _draw_annotation, frame, samples, stats, t=t, alert=alert, step=step, scale=scale,
+        tracks=snap, lines=specs, line_counts=counts, still=still,
+        reference=reference or stats.reference, coords_scale=coords_scale,
+        has_dt=flow.dt is not None,
+    )  # fmt: skip
+
+
+def _draw_annotation(
+    frame: NDArray,
+    samples: _Samples | None,
+    stats: FlowStats,
+    *,
+    t: float | None,
+    alert: bool,
+    step: int,
+    scale: float | None,
+    tracks: list[dict[str, Any]],
+    lines: tuple[Any, ...],
+    line_counts: Any,
+    still: bool,
+    reference: str,
+    coords_scale: float,
+    has_dt: bool,
+) -> RGB:
+    """:func:`annotate_frame`'s drawing, from what :func:`annotation` read."""
     img = _rgb(frame)
     if np.may_share_memory(img, frame):
         img = img.copy()
     h, w = img.shape[:2]
-    if (h, w) != flow.shape:
-        raise FlowdirError(f"frame is {w}×{h} but the flow is {flow.shape[1]}×{flow.shape[0]}")
-    still = not stats.moving if still is None else bool(still)
-    if not still:
+    if samples is not None:
         floor = stats.noise_floor * coords_scale  # the statistics are in source pixels
-        _draw_arrows(img, flow, step or max(24, min(h, w) // 12), scale, floor)
+        _draw_arrows(img, samples, step, scale, floor)
     if lines:
-        draw_lines(
-            img, lines, line_counts, reference=reference or stats.reference, scale=coords_scale
-        )
+        draw_lines(img, lines, line_counts, reference=reference, scale=coords_scale)
     _dial(h, w).blend(img)
     r, c, fs = _dial_geometry(h, w)
     if not still and stats.moving:
@@ -388,7 +473,7 @@ def annotate_frame(
     if tracks:
         # over the dial and the panel: a box's id label above its top-left corner was
         # hidden under the panel whenever a car passed beneath it
-        secs = 0.5 if flow.dt is not None else 10.0  # px/pair without dt: ten pairs ahead
+        secs = 0.5 if has_dt else 10.0  # px/pair without dt: ten pairs ahead
         draw_tracks(img, tracks, scale=coords_scale, arrows=not still, arrow_s=secs)
     if alert:
         cv2.rectangle(img, (2, 2), (w - 3, h - 3), (230, 0, 0), 6)

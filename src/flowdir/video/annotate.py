@@ -7,7 +7,9 @@ target on :meth:`~AnnotatedWriter.close`. The drawing itself is
 
 Encoding runs in a thread of its own, off the pipeline's critical path: ``write``
 hands the frame to a bounded queue (it blocks while the queue is full, so a slow
-encoder slows the producer instead of filling memory), the thread converts it to
+encoder slows the producer instead of filling memory), or a function that draws it
+(:func:`flowdir.viz.annotation`: the video's pipeline then draws in this thread, not
+in the one that hands its pairs to the workers), the thread converts it to
 YUV 4:2:0 (OpenCV, several times cheaper than PyAV's RGB conversion) and encodes it
 with libx264 at ``preset``, using libx264's own threads. The default is ``ultrafast``:
 drawn arrows and text are detail x264 pays for, and on a 640×480 annotated frame of a
@@ -25,6 +27,7 @@ import contextlib
 import os
 import queue
 import threading
+from collections.abc import Callable
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -64,7 +67,8 @@ class AnnotatedWriter:
 
     ``write`` keeps a reference to the array it is given until the frame is
     encoded: hand it a new array each time (as :func:`~flowdir.viz.annotate_frame`
-    does), or a copy.
+    does), or a copy; or a function that returns the frame, called in the encoder's
+    thread.
     """
 
     def __init__(
@@ -118,13 +122,21 @@ class AnnotatedWriter:
 
     # --- the producer's side ----------------------------------------------------
 
-    def write(self, rgb: NDArray[np.uint8], t: float) -> None:
-        """Queue one RGB frame (H, W, 3) shown at ``t`` seconds; blocks while the queue
-        is full. Times are kept in order: a frame at or before the one before it is
-        shown a millisecond after it."""
+    def write(self, rgb: NDArray[np.uint8] | Callable[[], NDArray[np.uint8]], t: float) -> None:
+        """Queue one RGB frame (H, W, 3) shown at ``t`` seconds, or a function without
+        arguments that returns it (drawn in the encoder's thread; a frame it gets wrong
+        is the encoder's error, raised as such); blocks while the queue is full. Times
+        are kept in order: a frame at or before the one before it is shown a millisecond
+        after it."""
         if self._closed:
             raise FlowdirError(f"{self.path}: the annotated video is closed")
         self._check()
+        a = rgb if callable(rgb) else self._frame(rgb)
+        pts = max(int(round(t * 1000)), self._last + 1)
+        self._last = pts
+        self._put((a, pts))
+
+    def _frame(self, rgb: NDArray[np.uint8]) -> NDArray[np.uint8]:
         a = np.asarray(rgb)
         if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] != 3:
             raise FlowdirError(f"{self.path}: frames must be RGB uint8 (H, W, 3); got {a.shape}")
@@ -133,9 +145,7 @@ class AnnotatedWriter:
                 f"{self.path}: a {a.shape[1]}×{a.shape[0]} frame in a "
                 f"{self.width}×{self.height} video"
             )
-        pts = max(int(round(t * 1000)), self._last + 1)
-        self._last = pts
-        self._put((a, pts))
+        return a
 
     def close(self) -> None:
         """Encode what is queued, flush the encoder, finish the file and move it into
@@ -197,6 +207,8 @@ class AnnotatedWriter:
                     if item is _END:
                         break
                     rgb, pts = item
+                    if callable(rgb):
+                        rgb = self._frame(rgb())
                     rgb = rgb[: self.height, : self.width]
                     yuv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2YUV_I420)
                     frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")

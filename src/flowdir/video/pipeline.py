@@ -699,7 +699,10 @@ def analyze_video(
                     )
                 from .. import viz
 
-                img = viz.annotate_frame(
+                # what the drawing reads is read here (the flow at the arrows' points, the
+                # tracks, the counts), the drawing is done in the encoder's thread: this
+                # thread hands the workers their next pairs, which wait while it draws
+                draw = viz.annotation(
                     p.frames[0].color,
                     p.flow,
                     p.stats,
@@ -711,7 +714,7 @@ def analyze_video(
                     still=p.still,  # type: ignore[attr-defined]
                     coords_scale=1.0 if o.scale is None else float(o.scale),
                 )
-                annot.write(img, p.t)
+                annot.write(draw, p.t)
             if progress is not None:
                 progress(p.index + 1, expected)
             if cancel is not None and cancel.is_set():
