@@ -171,6 +171,14 @@ class FlowGrid:
             gx, gy, v = self.lattice(1)
             sl = (slice(y0, y1, k), slice(x0, x1, k))
             return gx[sl], gy[sl], None if v is None else v[sl]
+        for kk in self._lat:  # a lattice already read holds these cells: the same values
+            if k % kk == 0 and y0 % kk == 0 and x0 % kk == 0:
+                gx, gy, v = self._lat[kk]
+                sl = (
+                    slice(y0 // kk, -(-y1 // kk), k // kk),
+                    slice(x0 // kk, -(-x1 // kk), k // kk),
+                )
+                return gx[sl], gy[sl], None if v is None else v[sl]
         s = self.step
         sl = (slice(y0 * s, y1 * s, s * k), slice(x0 * s, x1 * s, s * k))
         gx = np.asarray(self.dx[sl], np.float32) * self._scale
@@ -311,13 +319,13 @@ def _local_movers(
     rr = window // 2
     kbox = (window, window)
     for i in order:
-        x0, y0, ww, hh = (int(v) for v in stats[i, :4])
-        blob = (lab[y0 : y0 + hh, x0 : x0 + ww] == i) & sub[y0 : y0 + hh, x0 : x0 + ww]
+        x0, y0, ww, hh = stats[i, :4].tolist()
         gy0, gx0 = y + y0, x + x0
         if gy0 == 0 or gx0 == 0 or gy0 + hh == h or gx0 + ww == w:
             # cut by the frame's edge (a mover entering, a shadow reaching in): its
             # match would be against the replicated border; left to the dense flow
             continue
+        blob = (lab[y0 : y0 + hh, x0 : x0 + ww] == i) & sub[y0 : y0 + hh, x0 : x0 + ww]
         cell = (slice(gy0, gy0 + hh), slice(gx0, gx0 + ww))
         if np.count_nonzero(mask[cell] & blob) >= 0.5 * np.count_nonzero(blob):
             continue  # the flow explains it: the dense path's (and growth's) business
