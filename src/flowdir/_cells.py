@@ -312,7 +312,8 @@ def _local_movers(
     if n <= 1:
         return
     areas = stats[1:, cv2.CC_STAT_AREA]
-    order = [int(i) + 1 for i in np.argsort(-areas) if lo <= areas[i] <= hi][:_LOCAL_CAP]
+    order = np.argsort(-areas)  # (the same sort: ties keep its order)
+    order = (order[(areas[order] >= lo) & (areas[order] <= hi)][:_LOCAL_CAP] + 1).tolist()
     h, w = changed.shape
     bx, by = _base(h, w, 1)
     r = _LOCAL_SEARCH

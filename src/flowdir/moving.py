@@ -185,7 +185,7 @@ def _fit_gain(x: NDArray[np.float32], y: NDArray[np.float32]) -> tuple[float, fl
     computed once (:func:`flowdir._cells._mean32`: ``mean()`` bit for bit)."""
     keep = None
     g, o = 1.0, 0.0
-    for _ in range(2):
+    for it in range(2):
         xs, ys = (x, y) if keep is None else (x[keep], y[keep])
         if xs.size < 16:
             break
@@ -200,6 +200,8 @@ def _fit_gain(x: NDArray[np.float32], y: NDArray[np.float32]) -> tuple[float, fl
             g = float(_mean32(dx) / vx)
             g = min(max(g, 0.5), 2.0)
             o = float(my - g * mx)
+        if it == 1:
+            break  # (the second pass's outliers would go unused)
         r = x * g
         r += o
         np.subtract(y, r, out=r)
