@@ -44,6 +44,7 @@ from ..motion import FlowdirError
 from ..objects.lines import CountingLine
 from ..objects.stage import COUNT_COLUMNS, OBJECT_COLUMNS, ObjectStage, to_source
 from .annotate import AnnotatedWriter
+from .memory import fit_frames
 from .options import AnalysisOptions, OptionError, check_in_frame, check_line_in_frame, resolve
 from .results import (
     EVENT_COLUMNS,
@@ -55,7 +56,7 @@ from .results import (
     _stats_to_source,
     summarize_rows,
 )
-from .sources import Frame, StreamProblem, _Prefetch, _Source, open_source
+from .sources import Frame, StreamProblem, _Prefetch, _Source, open_source, prefetch_depth
 from .temporal import AlertTracker, Temporal, _expectations, replay
 
 __all__ = [
@@ -480,7 +481,9 @@ def track(
         # its flow (16 MB at 1080p) is not needed any more
         return (flow if keep_flow else None), main, alt
 
-    frames = _Prefetch(src)
+    # at most PREFETCH_BYTES of frames ahead; large frames' buffers mmap'd (memory.py)
+    frames = _Prefetch(src, prefetch_depth(src.info, src.opts.color))
+    fit_frames(src.info.width, src.info.height)
     pool = ThreadPoolExecutor(n_workers, thread_name_prefix="flowdir-pair")
     cv_threads = cv2.getNumThreads()
     if n_workers > 1:

@@ -64,6 +64,17 @@ __all__ = [
 #: are a few frames off; each held frame costs memory).
 REORDER_WINDOW = 8
 
+#: Frames of at least this many px (1280×720 and up) are decoded with slice threads
+#: only: FFmpeg's frame threads (``AUTO``, one per core + 1) each hold pictures of their
+#: own, 14 MB more at 1080p (42 → 56 MB with the reorder window's 8 frames), and such
+#: frames cost the flow 20× what they cost the decoder (1080p H.264: ≈2 vs ≈100 ms CPU),
+#: so decoding keeps up on one thread (the pipeline's decoding thread, beside the flow).
+SLICE_THREADS_FROM = 1280 * 720
+
+#: Bytes of decoded frames :class:`_Prefetch` holds ahead at most (2 to 4 frames):
+#: 4 frames up to 1 MP gray, 2 of 1080p.
+PREFETCH_BYTES = 4 << 20
+
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".webp")
 
 
@@ -232,7 +243,10 @@ class VideoFileSource(_Source):
         container = av.open(str(self.path))
         try:
             stream = container.streams.video[0]
-            stream.thread_type = "AUTO"  # frame threads: decoding keeps up with flow
+            cc = stream.codec_context
+            large = (cc.width or w) * (cc.height or h) >= SLICE_THREADS_FROM
+            # frame threads: decoding keeps up with the flow of small frames
+            stream.thread_type = "SLICE" if large else "AUTO"
             t0 = None
             start = self.opts.start
             if start:
@@ -519,6 +533,13 @@ def open_source(
     if fps is not None:
         raise FlowdirError("--fps is for image sequences; a video file has its own timestamps")
     return VideoFileSource(text, opts)
+
+
+def prefetch_depth(info: SourceInfo, color: bool = False) -> int:
+    """How many frames of ``info``'s size :class:`_Prefetch` holds ahead (2 to 4):
+    as many as :data:`PREFETCH_BYTES` hold (gray, plus RGB with ``color``)."""
+    size = max(1, info.width * info.height * (4 if color else 1))
+    return max(2, min(4, PREFETCH_BYTES // size))
 
 
 class _Prefetch:
