@@ -6,17 +6,22 @@ once into --workdir and reused. Then ``flowdir video CLIP --method fast --out
 rows.parquet --quiet`` (and, with ``--annotate``, the same with ``--annotate out.mp4``)
 runs as a child process per clip, and its peak resident memory
 (``getrusage(RUSAGE_CHILDREN).ru_maxrss`` of a fresh wrapper process) and time are
-printed. Streaming means the peak does not grow with the length: give several lengths
+printed. With ``--before SRC`` (a checkout's ``src``, e.g. made by ``git worktree add
+/tmp/before HEAD``) each clip also runs that code first (``PYTHONPATH``), interleaved,
+and the two runs' rows are compared (the same rows, or which columns differ).
+Streaming means the peak does not grow with the length: give several lengths
 (``--minutes 0.25 1 3 10``); where 10 minutes take too long on a machine, the slope
 over the shorter ones is the measurement (MB per minute, least squares). Target:
 < 400 MB for a 10-minute clip.
 
 Run:  .venv/bin/python bench/video_memory.py [--minutes 0.25 10] [--fps 25] [--annotate]
+      [--before /tmp/before/src]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -63,18 +68,42 @@ print(r.ru_maxrss, r.ru_utime + r.ru_stime)
 """
 
 
-def measure(clip: Path, method: str, out: Path, *extra: str) -> tuple[float, float, float]:
+def measure(
+    clip: Path, method: str, out: Path, *extra: str, src: Path | None = None
+) -> tuple[float, float, float]:
     """Seconds, CPU seconds (user + system) and peak RSS (MB) of one ``flowdir video``
-    process (CPU time, unlike the wall time, holds on a machine others load too)."""
+    process (CPU time, unlike the wall time, holds on a machine others load too), of
+    the code in ``src`` (a checkout's ``src`` folder; None: the installed flowdir)."""
+    env = dict(os.environ)
+    if src is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(src), env.get("PYTHONPATH", "")]).rstrip(
+            os.pathsep
+        )
     t = time.perf_counter()
     p = subprocess.run(
         [sys.executable, "-c", WRAP, str(clip), "--method", method, "--out", str(out), *extra],
         check=True,
         capture_output=True,
         text=True,
+        env=env,
     )
     rss, cpu = p.stdout.split()
     return time.perf_counter() - t, float(cpu), int(rss) / 1024  # ru_maxrss is in kB
+
+
+def same_rows(a: Path, b: Path) -> str:
+    """'same rows' when two parquet files hold equal tables, else what differs."""
+    import pyarrow.parquet as pq
+
+    ta, tb = pq.read_table(a), pq.read_table(b)
+    if ta.equals(tb):
+        return "same rows"
+    if ta.schema != tb.schema or ta.num_rows != tb.num_rows:
+        return (
+            f"DIFFERENT: {ta.num_rows} vs {tb.num_rows} rows, schema equal {ta.schema == tb.schema}"
+        )
+    cols = [n for n in ta.column_names if not ta[n].equals(tb[n])]
+    return f"DIFFERENT columns: {', '.join(cols)}"
 
 
 def slope(xs: list[float], ys: list[float]) -> float:
@@ -90,6 +119,7 @@ def main() -> None:
     ap.add_argument("--fps", type=int, default=25)
     ap.add_argument("--method", default="fast")
     ap.add_argument("--annotate", action="store_true", help="also with --annotate out.mp4")
+    ap.add_argument("--before", type=Path, help="a checkout's src: also run it, interleaved")
     ap.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "flowdir-bench")
     args = ap.parse_args()
     args.workdir.mkdir(parents=True, exist_ok=True)
@@ -104,12 +134,19 @@ def main() -> None:
     runs = {"": ()}
     if args.annotate:
         runs[" --annotate"] = ("--annotate", str(args.workdir / "annotated-1080p.mp4"))
+    sides = {"": None} if args.before is None else {" (before)": args.before, "": None}
+    runs = {
+        side + name: (src, extra) for name, extra in runs.items() for side, src in sides.items()
+    }
     rows = []
     for minutes, frames, path in clips:
-        for name, extra in runs.items():
-            secs, cpu, mb = measure(path, args.method, args.workdir / "rows.parquet", *extra)
+        for name, (src, extra) in runs.items():
+            out = args.workdir / f"rows{'-before' if src else ''}.parquet"
+            secs, cpu, mb = measure(path, args.method, out, *extra, src=src)
             rows.append((name, minutes, frames, secs, frames / secs, cpu / frames * 1e3, mb))
             print(f"  {path.name}{name}: {secs:.0f} s, {cpu:.0f} s CPU, {mb:.0f} MB", flush=True)
+            if src is None and args.before is not None:
+                print(f"    {same_rows(args.workdir / 'rows-before.parquet', out)}", flush=True)
     print(f"\nflowdir video --method {args.method}, {W}×{H} at {args.fps} fps\n")
     print("| run | minutes | frames | seconds | frames/s | CPU ms/frame | peak RSS MB |")
     print("|---|---|---|---|---|---|---|")
