@@ -264,3 +264,44 @@ def test_static_layer_blends_as_alpha_over_the_frame():
     assert np.abs(img[inside].astype(float) - want).max() <= 1.0
     far = d > r + 8  # beyond the disc's anti-aliased edge
     assert np.array_equal(img[far], before[far])
+
+
+def test_annotation_draws_later_what_was_there_when_it_was_read():
+    """viz.annotation reads the tracks, the counts and the flow when called: what changes
+    before the drawing (the next pairs' tracking, counting, a new flow) is not drawn."""
+
+    def obj(x: float) -> MovingObject:
+        return MovingObject((int(x) - 10, 150, 20, 20), 400.0, (x, 160.0), 100.0, 0.0, 100.0,
+                            0.0, 1.0, 1.0, 0.1, 0.1, 25, 4)  # fmt: skip
+
+    tracker = Tracker(min_hits=2)
+    for k in range(5):
+        live = tracker.update([obj(60 + 4 * k)], t=k * 0.04)
+    counter = LineCounter([LINE])
+    flow = _flow(2.0, 1.0)
+    stats = flow.statistics()
+    kw = {"t": 0.2, "tracks": live, "lines": counter.lines, "line_counts": counter}
+    now = viz.annotate_frame(_frame(), flow, stats, **kw)
+    draw = viz.annotation(_frame(), flow, stats, **kw)
+    for k in range(5, 16):  # the track moves on and crosses the line
+        live = tracker.update([obj(60 + 4 * k)], t=k * 0.04)
+        counter.update([(tr.id, tr.position) for tr in live], t=k * 0.04)
+    flow.dx[:] = -3.0  # a flow must not be read after annotation() returns
+    assert counter.counts("V") != (0, 0)
+    assert np.array_equal(draw(), now)
+    assert not np.array_equal(viz.annotate_frame(_frame(), flow, stats, **kw), now)
+
+
+def test_writer_takes_a_function_that_draws_the_frame(tmp_path):
+    out = tmp_path / "f.mp4"
+    with AnnotatedWriter(out, 96, 64, 25.0) as w:
+        for k in range(4):
+            w.write(lambda k=k: np.full((64, 96, 3), 60 * k, np.uint8), k * 0.04)
+    frames, got = _decode(out)
+    assert len(frames) == 4 and got == pytest.approx([0.0, 0.04, 0.08, 0.12], abs=5e-4)
+    assert frames[3][30, 20] == pytest.approx((180, 180, 180), abs=6)
+    w = AnnotatedWriter(tmp_path / "g.mp4", 96, 64, 25.0)
+    w.write(lambda: np.zeros((64, 96), np.uint8), 0.0)  # not RGB: the encoder's error
+    with pytest.raises(FlowdirError, match=r"g\.mp4.*RGB uint8"):
+        w.close()
+    assert not (tmp_path / "g.mp4").exists()

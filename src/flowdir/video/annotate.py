@@ -200,6 +200,15 @@ class AnnotatedWriter:
     def _run(self) -> None:
         import av
 
+        # The I420 array as the frame's planes, not copied into new ones (0.07 against
+        # 0.22 ms a 640×480 frame, the same file): the frame holds a reference to the
+        # array, a new one each frame, and libx264 copies the picture as it is sent.
+        # A PyAV without it for yuv420p: the copy.
+        wrap = av.VideoFrame.from_ndarray
+        with contextlib.suppress(AttributeError, ValueError, TypeError):
+            probe = np.zeros((6, 4), np.uint8)
+            av.VideoFrame.from_numpy_buffer(probe, format="yuv420p")
+            wrap = av.VideoFrame.from_numpy_buffer
         try:
             try:
                 while True:
@@ -211,7 +220,7 @@ class AnnotatedWriter:
                         rgb = self._frame(rgb())
                     rgb = rgb[: self.height, : self.width]
                     yuv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2YUV_I420)
-                    frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
+                    frame = wrap(yuv, format="yuv420p")
                     # the frame's own time base, not the stream's: the muxer may change it
                     frame.pts, frame.time_base = pts, _MS
                     for packet in self.s.encode(frame):
