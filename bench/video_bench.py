@@ -213,6 +213,12 @@ def main() -> None:
         help="Another checkout's src folder: its flowdir video runs too, interleaved "
         "(before/after a change in one run)",
     )
+    ap.add_argument(
+        "--annotated-only",
+        action="store_true",
+        help="Skip the accuracy table; time only the bare loop, the method's run and the "
+        "annotated run (with --before: both trees')",
+    )
     args = ap.parse_args()
     work = args.workdir
     work.mkdir(parents=True, exist_ok=True)
@@ -226,19 +232,21 @@ def main() -> None:
         clips[name] = path
     pairs = args.frames - 1
 
-    print(
-        f"\n## accuracy, method {args.method}, {SHAPE[1]}×{SHAPE[0]}, pairs with the disc in view\n"
-    )
-    print(
-        "| clip | what | pairs | true dir ° | true px/s | median dir err ° | max dir err ° "
-        "| median speed err % | max speed err % |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|")
-    for r in accuracy(clips, args.method):
+    if not args.annotated_only:
         print(
-            f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.2f} | {r[4]:.1f} | {r[5]:.3f} | {r[6]:.3f} | "
-            f"{r[7]:.3f} | {r[8]:.3f} |"
+            f"\n## accuracy, method {args.method}, {SHAPE[1]}×{SHAPE[0]}, "
+            "pairs with the disc in view\n"
         )
+        print(
+            "| clip | what | pairs | true dir ° | true px/s | median dir err ° | max dir err ° "
+            "| median speed err % | max speed err % |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|")
+        for r in accuracy(clips, args.method):
+            print(
+                f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.2f} | {r[4]:.1f} | {r[5]:.3f} | "
+                f"{r[6]:.3f} | {r[7]:.3f} | {r[8]:.3f} |"
+            )
 
     clip = str(clips["texture"])
 
@@ -264,12 +272,17 @@ def main() -> None:
         # the annotated video: colour decoding, drawing and x264 on top of the same run
         annotated: ours_cmd(m, "--annotate", str(work / "annotated.mp4")),
     }
+    if args.annotated_only:
+        cmds = {k: cmds[k] for k in (bare, own, annotated)}
     envs: dict[str, dict[str, str]] = {}
+    before_of: dict[str, str] = {}
     if args.before is not None:  # the same commands from the other tree, in the same rounds
         before_env = {**CHILD_ENV, "PYTHONPATH": str(args.before.resolve())}
-        for k in [own, ultra]:
-            cmds[f"{k} (before: {args.before})"] = cmds[k]
-            envs[f"{k} (before: {args.before})"] = before_env
+        for k in [own, ultra, annotated]:
+            if k in cmds:
+                before_of[k] = f"{k} (before: {args.before})"
+                cmds[before_of[k]] = cmds[k]
+                envs[before_of[k]] = before_env
     targets = {own: "≥ 0.6", f"{own} --no-objects": "≥ 0.6", ultra: "≥ 1.0",
                f"{ultra} --no-objects": "≥ 1.0"}  # fmt: skip
     times: dict[str, list[float]] = {k: [] for k in cmds}
@@ -297,6 +310,18 @@ def main() -> None:
         )
     ratio = mo / med[annotated]
     print(f"\nannotated / {args.method} alone, throughput: {ratio:.2f}× (target ≥ 0.75×)")
+    cratio = mcpu[own] / mcpu[annotated]
+    print(f"annotated / {args.method} alone, CPU: {cratio:.2f}×")
+    if annotated in before_of and own in before_of:
+        bo, ba = before_of[own], before_of[annotated]
+        print(
+            f"before: annotated / {args.method} alone, throughput {med[bo] / med[ba]:.2f}×, "
+            f"CPU {mcpu[bo] / mcpu[ba]:.2f}×; per round (after, before): "
+            + ", ".join(
+                f"({times[own][i] / times[annotated][i]:.2f}, {times[bo][i] / times[ba][i]:.2f})"
+                for i in range(args.repeats)
+            )
+        )
 
     if args.no_motionflow:
         return
