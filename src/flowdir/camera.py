@@ -350,8 +350,8 @@ def _sway(
     a, b = a.ravel()[idx], b.ravel()[idx]
     m[0, 2] = _median(fx.ravel()[idx])
     m[1, 2] = _median(fy.ravel()[idx])
-    bx, by = _base(h, w, 1)
-    px, py = bx[inner].ravel()[idx], by[inner].ravel()[idx]  # cell (2 + k·i, 2 + k·j)
+    ii, jj = np.divmod(idx, sel.shape[1])  # cell (2 + k·i, 2 + k·j): _base's exact values
+    px, py = (jj * k + 2).astype(np.float32), (ii * k + 2).astype(np.float32)
     cx, cy = (w - 1) / 2, (h - 1) / 2
     xc, yc = (px - cx) / w, (py - cy) / w  # centred, scaled: a well-conditioned system
     ref = f0[inner].ravel()[idx]
