@@ -65,13 +65,16 @@ def fit_frames(width: int, height: int) -> int | None:
     :func:`keep_freed_memory` set the allocator up in this process.
 
     On large frames (a float32 plane of :data:`LARGE_PLANE` bytes or more) buffers of
-    a plane or more (the flow, 16 MB at 1080p; float32 planes, 8 MB) are mmap'd: freed,
-    they go back to the kernel instead of leaving holes in the one heap that the next
-    pair's differently ordered allocations only partly refill. On 1080p those holes
-    were 50–95 MB of the heap (``mallinfo2``: 265 MB, 170–195 MB in use) and grew over
-    minutes; fresh pages cost ≈4 ms of system time per 1080p pair (≈4% of its CPU).
-    Smaller frames keep the 32 MiB threshold: their buffers are reused, page faults
-    would cost up to 8% there, and their holes are small.
+    a gray frame's size or more (the frames, 2 MB at 1080p; float32 planes, 8 MB; the
+    flow, 16 MB) are mmap'd: freed, they go back to the kernel instead of leaving holes
+    in the one heap that the next pair's differently ordered allocations only partly
+    refill. On 1080p those holes were 50–95 MB of the heap (``mallinfo2``: 265 MB,
+    170–195 MB in use) and grew over minutes (``bench/video_memory.py``, 15 s: 417 →
+    377 MB with the slice-threaded decoder and 2 frames prefetched); fresh pages cost
+    ≈4 ms of system time per 1080p pair (≈4% of its CPU; a frame-sized threshold costs
+    no more than a plane-sized one, the flow's pages are most of it). Smaller frames
+    keep the 32 MiB threshold: their buffers are reused, page faults would cost up to
+    8% there, and their holes are small.
 
     Parameters
     ----------
@@ -85,7 +88,7 @@ def fit_frames(width: int, height: int) -> int | None:
     """
     if _mallopt is None:
         return None
-    plane = int(width) * int(height) * 4
-    threshold = _KEEP_BELOW if plane < LARGE_PLANE else min(plane, _KEEP_BELOW)
+    pixels = int(width) * int(height)
+    threshold = _KEEP_BELOW if pixels * 4 < LARGE_PLANE else min(pixels, _KEEP_BELOW)
     _mallopt(_M_MMAP_THRESHOLD, threshold)
     return threshold
