@@ -50,7 +50,9 @@ ORDER = [
     "row building",
     "row writing",
     "annotate: drawing",
+    "annotate: reading (viz.annotation)",
     "annotate: encoder hand-off",
+    "annotate: encoder thread (cvtColor, PyAV; not x264's threads)",
 ]
 
 
@@ -185,6 +187,17 @@ def patch(tm: Timers) -> list[tuple[Any, str, Any]]:
     from flowdir import viz
 
     put(viz, "annotate_frame", tm.wrap("annotate: drawing", viz.annotate_frame))
+    if hasattr(viz, "_draw_annotation"):
+        put(viz, "_draw_annotation", tm.wrap("annotate: drawing", viz._draw_annotation))
+        put(viz, "annotation", tm.wrap("annotate: reading (viz.annotation)", viz.annotation))
+    put(
+        annotate.AnnotatedWriter,
+        "_run",
+        tm.wrap(
+            "annotate: encoder thread (cvtColor, PyAV; not x264's threads)",
+            annotate.AnnotatedWriter._run,
+        ),
+    )
     put(
         annotate.AnnotatedWriter,
         "write",
