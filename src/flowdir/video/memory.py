@@ -69,12 +69,14 @@ def fit_frames(width: int, height: int) -> int | None:
     flow, 16 MB) are mmap'd: freed, they go back to the kernel instead of leaving holes
     in the one heap that the next pair's differently ordered allocations only partly
     refill. On 1080p those holes were 50–95 MB of the heap (``mallinfo2``: 265 MB,
-    170–195 MB in use) and grew over minutes (``bench/video_memory.py``, 15 s: 417 →
-    377 MB with the slice-threaded decoder and 2 frames prefetched); fresh pages cost
-    ≈4 ms of system time per 1080p pair (≈4% of its CPU; a frame-sized threshold costs
-    no more than a plane-sized one, the flow's pages are most of it). Smaller frames
-    keep the 32 MiB threshold: their buffers are reused, page faults would cost up to
-    8% there, and their holes are small.
+    170–195 MB in use) and grew over minutes; now the heap stays at ≈123 MB (≈102 in
+    use) and the mmap'd buffers come and go (``bench/video_memory.py --before``, with
+    the slice-threaded decoder and 2 frames prefetched: 420 → 379 MB on 15 s, 433 →
+    389 MB on 1 minute). Fresh pages cost ≈4 ms of system time per 1080p pair (95 →
+    99–101 ms CPU a frame; a frame-sized threshold costs no more than a plane-sized
+    one, the flow's pages are most of it). Smaller frames keep the 32 MiB threshold:
+    their buffers are reused, page faults would cost up to 8% there, and their holes
+    are small.
 
     Parameters
     ----------
