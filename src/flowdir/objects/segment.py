@@ -329,14 +329,36 @@ def segment(
 def agree(a: MovingObject, b: MovingObject, *, angle: float = 30.0, ratio: float = 1.6) -> bool:
     """Whether two detections move alike: directions within ``angle`` degrees and
     speeds within a factor ``ratio`` of each other."""
+    return _agree(a, b, None, angle=angle, ratio=ratio)
+
+
+def _agree(
+    a: MovingObject,
+    b: MovingObject,
+    seen: dict[int, tuple[MovingObject, float]] | None,
+    *,
+    angle: float = 30.0,
+    ratio: float = 1.6,
+) -> bool:
+    """:func:`agree`, each object's direction kept in ``seen`` (by ``id``, with the
+    object, so that the id stays its own) for the next comparison."""
     sa, sb = a.speed, b.speed
     if not (sa > 0 and sb > 0):
         return False
     if max(sa, sb) / min(sa, sb) > ratio:
         return False
-    da = float(motion.direction(a.vx, a.vy))
-    db = float(motion.direction(b.vx, b.vy))
+    da, db = _direction(a, seen), _direction(b, seen)
     return abs(float(motion.angle_difference(da, db))) <= angle
+
+
+def _direction(o: MovingObject, seen: dict[int, tuple[MovingObject, float]] | None) -> float:
+    """``motion.direction(o.vx, o.vy)`` (right-ccw), once per object in ``seen``."""
+    if seen is None:
+        return float(motion.direction(o.vx, o.vy))
+    hit = seen.get(id(o))
+    if hit is None:
+        hit = seen[id(o)] = (o, float(motion.direction(o.vx, o.vy)))
+    return hit[1]
 
 
 def _gap(a: tuple[float, ...], b: tuple[float, ...]) -> float:
@@ -396,6 +418,12 @@ def merge_close(
     larger box's longer side (plus one cell) of each other, until none are left;
     largest first, so a big body collects its fragments."""
     items = sorted(objs, key=lambda o: -o.area)
+    # Whether two objects merge depends on them alone: each pair is judged once, though
+    # the scan starts over after every merge. ``held`` keeps every object of this call
+    # alive, so that the ids keying ``seen`` and ``judged`` stay theirs.
+    held = list(items)
+    seen: dict[int, tuple[MovingObject, float]] = {}
+    judged: dict[tuple[int, int], bool] = {}
     changed = True
     while changed and len(items) > 1:
         changed = False
@@ -404,11 +432,18 @@ def merge_close(
             group = [a]
             for j in range(i + 1, len(items)):
                 b = items[j]
-                size = max(a.box[2], a.box[3], b.box[2], b.box[3])
-                if _gap(a.box, b.box) <= gap * size + step and agree(a, b, **agree_kw):
+                key = (id(a), id(b))
+                close = judged.get(key)
+                if close is None:
+                    size = max(a.box[2], a.box[3], b.box[2], b.box[3])
+                    close = judged[key] = _gap(a.box, b.box) <= gap * size + step and _agree(
+                        a, b, seen, **agree_kw
+                    )
+                if close:
                     group.append(b)
             if len(group) > 1:
                 m = merge(group)
+                held.append(m)
                 items = [m] + [o for o in items if all(o is not g for g in group)]
                 items.sort(key=lambda o: -o.area)
                 changed = True
@@ -484,7 +519,8 @@ def _split(
     ys, xs = np.nonzero(sub)
     if depth == 0 or ys.size < 2 * min_cells:
         return [(sub, (0, 0))]
-    v = np.stack([dx[ys, xs], dy[ys, xs]], axis=1).astype(np.float32)
+    v = np.empty((ys.size, 2), np.float32)
+    v[:, 0], v[:, 1] = dx[ys, xs], dy[ys, xs]
     # Mean resultant length: two equal halves θ apart give cos(θ/2); above that, no split.
     r = float(np.hypot(*v.sum(axis=0))) / max(float(np.hypot(v[:, 0], v[:, 1]).sum()), 1e-12)
     if r > math.cos(math.radians(split_angle) / 2):
@@ -525,6 +561,21 @@ def _split(
     return pieces
 
 
+_ADD = np.add.reduce
+
+
+def _median(a: NDArray[np.float64]) -> float:
+    """``np.median`` of a 1-D float64 array by one sort, bit for bit: numpy's mean of
+    the middle value (``0.0 + mid``: −0.0 becomes 0.0) or of the two middle ones
+    (``lo + (0.0 + hi)``, then / 2)."""
+    s = np.sort(a).tolist()
+    n = len(s)
+    if n == 0 or s[-1] != s[-1]:  # empty or NaN (sorted last): numpy's own answer
+        return float(np.median(a))
+    k = n // 2
+    return 0.0 + s[k] if n % 2 else (s[k - 1] + (0.0 + s[k])) / 2
+
+
 def _describe(
     piece: NDArray[np.bool_],
     dx: NDArray[np.float32],
@@ -545,12 +596,15 @@ def _describe(
     m = int(ddx.size)
     lengths = np.hypot(ddx, ddy)
     if refined is not None:  # robust: the points' median displacement
-        mx, my = float(np.median(ddx)), float(np.median(ddy))
+        mx, my = _median(ddx), _median(ddy)
     else:
-        mx, my = float(ddx.mean()), float(ddy.mean())
-    cm = circular.from_sums(mx * m, my * m, float(lengths.sum()), m, reference=reference)
+        mx, my = float(_ADD(ddx)) / m, float(_ADD(ddy)) / m
+    total = float(_ADD(lengths))
+    cm = circular.from_sums(mx * m, my * m, total, m, reference=reference)
     vx, vy = mx / dt, my / dt
-    speed_std = float(lengths.std()) / dt
+    # np.std's own steps (the mean as an array, deviations squared, summed, over m)
+    dev = lengths - _ADD(lengths, keepdims=True) / m
+    speed_std = math.sqrt(float(_ADD(np.multiply(dev, dev, out=dev))) / m) / dt
     x0, y0 = origin
     x_min, x_max, y_min, y_max = int(xs.min()), int(xs.max()), int(ys.min()), int(ys.max())
     half = (step - 1) / 2.0
@@ -562,7 +616,8 @@ def _describe(
             (y_max - y_min + 1) * step,
         ),
         area=float(n * step * step),
-        centroid=((x0 + float(xs.mean())) * step + half, (y0 + float(ys.mean())) * step + half),
+        # whole-number sums, exact: what ndarray.mean gives
+        centroid=((x0 + int(xs.sum()) / n) * step + half, (y0 + int(ys.sum()) / n) * step + half),
         vx=vx,
         vy=vy,
         speed=math.hypot(vx, vy),

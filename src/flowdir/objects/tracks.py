@@ -45,7 +45,7 @@ import numpy as np
 
 from .. import circular, motion
 from ..motion import FlowdirError
-from .segment import MovingObject, agree, merge
+from .segment import MovingObject, _median, agree, merge
 
 __all__ = ["RECENT_S", "Recent", "Track", "Tracker", "match", "one_body"]
 
@@ -248,21 +248,25 @@ class Track:
             ``speed_sigma`` (px/s) and ``direction_sigma`` (deg) from the kept
             pairs' scatter (with one pair: the detection's own), and ``pairs`` kept.
         """
-        last_t = self.history[-1]["t"]
-        h = [r for r in self.history if r["t"] >= last_t - window - 1e-9]
+        hist = self.history
+        since = hist[-1]["t"] - window - 1e-9
+        i = len(hist)  # the history is in time order: the pairs since are its tail
+        while i > 0 and hist[i - 1]["t"] >= since:
+            i -= 1
+        h = hist[i:]
         v = np.array([[r["vx"], r["vy"]] for r in h], float)
         t = np.array([r["t"] for r in h], float)
-        dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+        dt = _median(np.diff(t)) if len(t) > 1 else 0.0
         if dt > 0:  # the newest pairs that moved ``travel`` px are enough: fewer pairs lag less
             moved = np.cumsum(np.hypot(*v[::-1].T) * dt)
             n = int(np.searchsorted(moved, travel)) + 1
             v, t = v[-n:], t[-n:]
-        ref = np.median(v[-3:], axis=0)
+        ref = np.array([_median(v[-3:, 0]), _median(v[-3:, 1])])
         lim = tol * math.hypot(*ref) + (floor_px / dt if dt > 0 else 0.0)
         if len(v) >= 3:  # never tighter than 3σ of the pairs' own noise, from successive
             # differences (a turn or an acceleration barely changes one pair to the next);
             # the median |Δv| of 2-D noise of σ per axis is 1.665 σ
-            lim = max(lim, 3.0 * float(np.median(np.hypot(*np.diff(v, axis=0).T))) / 1.665)
+            lim = max(lim, 3.0 * _median(np.hypot(*np.diff(v, axis=0).T)) / 1.665)
         keep = np.hypot(*(v - ref).T) <= lim
         keep[-1] |= not keep.any()  # never empty: the newest pair then
         v = v[keep]
