@@ -16,6 +16,7 @@ are px/s (px per pair when the flow has no ``dt``). Directions follow
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -576,6 +577,14 @@ def _median(a: NDArray[np.float64]) -> float:
     return 0.0 + s[k] if n % 2 else (s[k - 1] + (0.0 + s[k])) / 2
 
 
+def _std(a: NDArray[np.float64], ddof: int = 0) -> float:
+    """``np.std`` of a 1-D float64 array by its own steps, bit for bit: the mean as an
+    array, the deviations squared and summed, over ``size − ddof``, the root."""
+    n = a.size
+    dev = a - _ADD(a, keepdims=True) / n
+    return math.sqrt(float(_ADD(np.multiply(dev, dev, out=dev))) / (n - ddof))
+
+
 def _describe(
     piece: NDArray[np.bool_],
     dx: NDArray[np.float32],
@@ -602,9 +611,7 @@ def _describe(
     total = float(_ADD(lengths))
     cm = circular.from_sums(mx * m, my * m, total, m, reference=reference)
     vx, vy = mx / dt, my / dt
-    # np.std's own steps (the mean as an array, deviations squared, summed, over m)
-    dev = lengths - _ADD(lengths, keepdims=True) / m
-    speed_std = math.sqrt(float(_ADD(np.multiply(dev, dev, out=dev))) / m) / dt
+    speed_std = _std(lengths) / dt
     x0, y0 = origin
     x_min, x_max, y_min, y_max = int(xs.min()), int(xs.max()), int(ys.min()), int(ys.max())
     half = (step - 1) / 2.0
@@ -682,7 +689,7 @@ def _refine(
         if ys.size < 4:
             ys, xs = np.nonzero(piece)
         if ys.size > _MAX_POINTS:
-            keep = np.linspace(0, ys.size - 1, _MAX_POINTS).round().astype(int)
+            keep = _spread(int(ys.size))
             ys, xs = ys[keep], xs[keep]
         gx, gy = x0 + xs, y0 + ys
         p0s.append(np.stack([gx * step + (step - 1) / 2.0, gy * step + (step - 1) / 2.0], 1))
@@ -735,6 +742,14 @@ def _refine(
             good = centred[sel][steady[sel]]
         out.append((good[:, 0], good[:, 1]) if len(good) >= 3 else None)
     return out
+
+
+@functools.lru_cache(maxsize=256)
+def _spread(n: int) -> NDArray[np.intp]:
+    """:data:`_MAX_POINTS` indices spread evenly over ``range(n)`` (read-only)."""
+    keep = np.linspace(0, n - 1, _MAX_POINTS).round().astype(int)
+    keep.flags.writeable = False
+    return keep
 
 
 def _camera_at(camera: CameraMotion | None, pts: NDArray[np.float32]) -> NDArray[np.float64]:

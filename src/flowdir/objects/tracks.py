@@ -45,7 +45,7 @@ import numpy as np
 
 from .. import circular, motion
 from ..motion import FlowdirError
-from .segment import MovingObject, _median, agree, merge
+from .segment import _ADD, MovingObject, _median, _std, agree, merge
 
 __all__ = ["RECENT_S", "Recent", "Track", "Tracker", "match", "one_body"]
 
@@ -270,15 +270,15 @@ class Track:
         keep = np.hypot(*(v - ref).T) <= lim
         keep[-1] |= not keep.any()  # never empty: the newest pair then
         v = v[keep]
-        vx, vy = (float(c) for c in v.mean(axis=0))
+        vx, vy = (_ADD(v, axis=0) / len(v)).tolist()  # ndarray.mean's steps
         sp = math.hypot(vx, vy)
         n = len(v)
         if n >= 2 and sp > 0:
             u = np.array([vx, vy]) / sp
             along, across = v @ u, v @ np.array([-u[1], u[0]])
-            s_sp = float(np.std(along, ddof=1)) / math.sqrt(n)
+            s_sp = _std(along, 1) / math.sqrt(n)
             # first order, as motion.compute's direction σ: across-track error / speed
-            s_rad = float(np.std(across, ddof=1)) / math.sqrt(n) / sp
+            s_rad = _std(across, 1) / math.sqrt(n) / sp
             s_dir = float(motion.to_degrees(s_rad, "rad"))
         else:
             s_sp, s_dir = self.last.speed_se, self.last.direction_se
