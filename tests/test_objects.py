@@ -540,3 +540,20 @@ def test_row_speed_follows_an_acceleration(path_rows):
     for pairs in (range(4, 12), range(26, 43)):
         d, s = _errs(got, pairs)
         assert np.median(s) <= 0.03 and s.max() <= 0.05 and np.median(d) <= 2, (pairs, d, s)
+
+
+def test_median_std_bit_for_bit() -> None:
+    """segment._median / _std (one sort; np.std's own steps) give numpy's bits exactly,
+    signed zeros, ties and NaN included: the objects' numbers must not move by an ulp."""
+    from flowdir.objects.segment import _median, _std
+
+    rng = np.random.default_rng(7)
+    pool = np.array([0.0, -0.0, 1.0, -1.0, 0.1, 0.2, 0.30000000000000004, 5e-324])
+    for it in range(3000):
+        n = int(rng.integers(1, 30))
+        a = rng.choice(pool, n) if it % 2 else rng.normal(size=n) * 10 ** rng.uniform(-4, 3)
+        assert np.float64(_median(a)).tobytes() == np.float64(np.median(a)).tobytes(), a
+        assert np.float64(_std(a)).tobytes() == np.float64(a.std()).tobytes(), a
+        if n > 1:
+            assert np.float64(_std(a, 1)).tobytes() == np.float64(a.std(ddof=1)).tobytes(), a
+    assert np.isnan(_median(np.array([1.0, np.nan, 2.0])))
