@@ -35,6 +35,7 @@ younger leaves :attr:`Tracker.tracks`, the older lists it in ``merged_ids``).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from collections.abc import Iterable
@@ -42,6 +43,7 @@ from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 
 from .. import circular, motion
 from ..motion import FlowdirError
@@ -121,11 +123,7 @@ class Track:
 
     def predict(self, dt: float) -> None:
         """Advance the filter by ``dt`` seconds (constant velocity)."""
-        f = np.eye(8, dtype=np.float32)
-        f[0, 4] = f[1, 5] = f[2, 6] = f[3, 7] = dt
-        self.kf.transitionMatrix = f
-        q = np.diag([1.0, 1.0, 4.0, 4.0, 25.0, 25.0, 100.0, 100.0]).astype(np.float32)
-        self.kf.processNoiseCov = q * max(dt, 1e-3) / 0.04
+        self.kf.transitionMatrix, self.kf.processNoiseCov = _predict_mats(dt)
         self.kf.predict()
         # OpenCV's predict leaves statePost stale: coasting tracks must move on.
         self.kf.statePost = self.kf.statePre.copy()
@@ -133,8 +131,7 @@ class Track:
 
     def correct(self, obj: MovingObject, t: float, dt: float) -> None:
         """Fold in this pair's detection."""
-        sv = (0.3 / max(dt, 1e-3)) ** 2  # flow velocity noise ≈ 0.3 px per pair
-        self.kf.measurementNoiseCov = np.diag([4.0, 4.0, 16.0, 16.0, sv, sv]).astype(np.float32)
+        self.kf.measurementNoiseCov = _measurement_noise(dt)
         z = np.array(
             [[obj.centroid[0]], [obj.centroid[1]], [obj.box[2]], [obj.box[3]], [obj.vx], [obj.vy]],
             np.float32,
@@ -644,6 +641,31 @@ def one_body(
     q0, q1 = span(b.box, -uy, ux)
     across = min(p1, q1) - max(p0, q0)
     return across >= 0.5 * min(p1 - p0, q1 - q0)
+
+
+_Q = np.diag([1.0, 1.0, 4.0, 4.0, 25.0, 25.0, 100.0, 100.0]).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=64, typed=True)
+def _predict_mats(dt: float) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The filter's transition matrix and process noise for a step of ``dt`` s (constant
+    velocity), made once per ``dt`` (pairs are mostly one frame apart). OpenCV only
+    reads them: the tracks may share them."""
+    f = np.eye(8, dtype=np.float32)
+    f[0, 4] = f[1, 5] = f[2, 6] = f[3, 7] = dt
+    q = _Q * max(dt, 1e-3) / 0.04
+    f.flags.writeable = q.flags.writeable = False
+    return f, q
+
+
+@functools.lru_cache(maxsize=64, typed=True)
+def _measurement_noise(dt: float) -> NDArray[np.float32]:
+    """The measurement noise of a detection ``dt`` s after the last pair (OpenCV only
+    reads it)."""
+    sv = (0.3 / max(dt, 1e-3)) ** 2  # flow velocity noise ≈ 0.3 px per pair
+    r = np.diag([4.0, 4.0, 16.0, 16.0, sv, sv]).astype(np.float32)
+    r.flags.writeable = False
+    return r
 
 
 def _with_velocity(o: MovingObject, vx: float, vy: float) -> MovingObject:
