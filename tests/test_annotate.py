@@ -72,14 +72,22 @@ def test_a_track_label_under_the_info_panel_stays_visible():
     assert (np.abs(patch.astype(int) - col).max(axis=1) <= 1).mean() > 0.5
 
 
-def test_real_tracks_are_drawn_from_their_attributes():
-    def obj(x: float) -> MovingObject:
-        return MovingObject((int(x) - 10, 150, 20, 20), 400.0, (x, 160.0), 100.0, 0.0, 100.0,
-                            0.0, 1.0, 1.0, 0.1, 0.1, 25, 4)  # fmt: skip
+def _obj(x: float) -> MovingObject:
+    """A 20 × 20 px object centred at (x, 160), moving right at 100 px/s."""
+    return MovingObject((int(x) - 10, 150, 20, 20), 400.0, (x, 160.0), 100.0, 0.0, 100.0,
+                        0.0, 1.0, 1.0, 0.1, 0.1, 25, 4)  # fmt: skip
 
+
+def _tracked():
+    """A tracker that has followed one such object over 5 pairs, and its live tracks."""
     tracker = Tracker(min_hits=2)
     for k in range(5):
-        live = tracker.update([obj(60 + 4 * k)], t=k * 0.04)
+        live = tracker.update([_obj(60 + 4 * k)], t=k * 0.04)
+    return tracker, live
+
+
+def test_real_tracks_are_drawn_from_their_attributes():
+    _, live = _tracked()
     assert [t.id for t in live] == [1]
     flow = _flow()
     img = viz.annotate_frame(_frame(), flow, flow.statistics(), tracks=live, still=True)
@@ -270,13 +278,7 @@ def test_annotation_draws_later_what_was_there_when_it_was_read():
     """viz.annotation reads the tracks, the counts and the flow when called: what changes
     before the drawing (the next pairs' tracking, counting, a new flow) is not drawn."""
 
-    def obj(x: float) -> MovingObject:
-        return MovingObject((int(x) - 10, 150, 20, 20), 400.0, (x, 160.0), 100.0, 0.0, 100.0,
-                            0.0, 1.0, 1.0, 0.1, 0.1, 25, 4)  # fmt: skip
-
-    tracker = Tracker(min_hits=2)
-    for k in range(5):
-        live = tracker.update([obj(60 + 4 * k)], t=k * 0.04)
+    tracker, live = _tracked()
     counter = LineCounter([LINE])
     flow = _flow(2.0, 1.0)
     stats = flow.statistics()
@@ -284,7 +286,7 @@ def test_annotation_draws_later_what_was_there_when_it_was_read():
     now = viz.annotate_frame(_frame(), flow, stats, **kw)
     draw = viz.annotation(_frame(), flow, stats, **kw)
     for k in range(5, 16):  # the track moves on and crosses the line
-        live = tracker.update([obj(60 + 4 * k)], t=k * 0.04)
+        live = tracker.update([_obj(60 + 4 * k)], t=k * 0.04)
         counter.update([(tr.id, tr.position) for tr in live], t=k * 0.04)
     flow.dx[:] = -3.0  # a flow must not be read after annotation() returns
     assert counter.counts("V") != (0, 0)
