@@ -628,6 +628,12 @@ def test_summary_line_counts_reused_chunks_as_reused(cluster, clips, tmp_path):
     kw = dict(out=out, scheduler=cluster, chunk_seconds=0.3, **OPTS)
     with pytest.raises(KeyboardInterrupt):
         batch.run([path], progress=stop_after_first_chunk, **kw)
+    # the workers may finish every chunk before the interrupt reaches them (a fast
+    # machine): keep the first one only, as if the run had stopped right after it
+    done = sorted(out.glob("_work/*/*/chunk-*.parquet"))
+    assert done
+    for extra in done[1:]:
+        extra.unlink()
     res = batch.run([path], **kw)
     (s,) = res.summaries
     assert res.resumed == [s["video"]] and res.chunks_reused >= 1
