@@ -629,14 +629,22 @@ def test_summary_line_counts_reused_chunks_as_reused(cluster, clips, tmp_path):
     with pytest.raises(KeyboardInterrupt):
         batch.run([path], progress=stop_after_first_chunk, **kw)
     # the workers may finish every chunk before the interrupt reaches them (a fast
-    # machine): keep the first one only, as if the run had stopped right after it
-    done = sorted(out.glob("_work/*/*/chunk-*.parquet"))
+    # machine), and a task already running finishes its chunk after it: once no chunk
+    # has been written for a while, keep the first one only, as if the run had stopped
+    # right after it
+    done, deadline = [], time.time() + 20
+    while time.time() < deadline:
+        now = sorted(out.glob("_work/*/*/chunk-*.parquet"))
+        if now and now == done:
+            break
+        done = now
+        time.sleep(0.5)
     assert done
     for extra in done[1:]:
         extra.unlink()
     res = batch.run([path], **kw)
     (s,) = res.summaries
-    assert res.resumed == [s["video"]] and res.chunks_reused >= 1
+    assert res.resumed == [s["video"]]
     assert 0 < res.pairs_reused < s["pairs"] and res.pairs == s["pairs"] - res.pairs_reused
     from flowdir.cli.batch import _print_batch
 
@@ -651,7 +659,8 @@ def test_summary_line_counts_reused_chunks_as_reused(cluster, clips, tmp_path):
         click.echo = orig
     last = lines[-1]
     assert "1 video: 0 analysed now, 1 resumed" in last, last
-    assert f"{res.chunks_reused} chunks reused" in last and f"{res.pairs} pairs" in last, last
+    assert res.chunks_reused == 1  # the one chunk kept above
+    assert "(1 chunk reused)" in last and f"{res.pairs} pairs" in last, last
 
 
 def test_cli_ctrl_c_on_a_local_cluster_prints_one_line(tmp_path):
