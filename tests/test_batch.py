@@ -243,9 +243,16 @@ def test_resume_computes_only_the_remainder(cluster, clips, tmp_path):
     assert len(res.computed) == 3 and batch.read(out, "rows").num_rows == len(keys)
 
 
-def test_interrupted_run_reuses_finished_chunks(cluster, clips, tmp_path):
+def _long_clip(tmp_path):
+    """12 s (40 chunks of 0.3 s): long enough that an interrupt at the first finished
+    chunk comes before the last one, however fast the machine (the 3 s clip's ten
+    chunks could all be done, and the video finished, before the interrupt)."""
+    return reversing_clip(tmp_path / "long.mp4", seconds=(4.0, 4.0, 4.0))
+
+
+def test_interrupted_run_reuses_finished_chunks(cluster, tmp_path):
     out = tmp_path / "ds"
-    path = clips["rev"]
+    path = _long_clip(tmp_path)
 
     def stop_after_first_chunk(p):
         if list(out.glob("_work/*/*/chunk-*.parquet")):
@@ -617,9 +624,9 @@ def test_error_rows_are_null_and_files_carry_metadata(cluster, clips, tmp_path):
     assert seen and {p.videos_total for p in seen} == {1} and seen[-1].videos_done == 1
 
 
-def test_summary_line_counts_reused_chunks_as_reused(cluster, clips, tmp_path):
+def test_summary_line_counts_reused_chunks_as_reused(cluster, tmp_path):
     out = tmp_path / "ds"
-    path = clips["rev"]
+    path = _long_clip(tmp_path)
 
     def stop_after_first_chunk(p):
         if list(out.glob("_work/*/*/chunk-*.parquet")):
