@@ -140,12 +140,9 @@ def _wheel_colors(a: NDArray[np.float64], rad: NDArray[np.float64]) -> RGB:
 
 def _arrow_colors(u: NDArray[np.float64], v: NDArray[np.float64], top: float) -> RGB:
     """:func:`flow_to_color` of 1-D displacements that all have a length (> 0 px) and a
-    finite ``top`` > 0, without the checks and the chunked kernel of
-    :func:`motion.direction` (the same float64 operations, so the same colours: the
-    arrows are a few hundred a frame, where the checks cost more than the arithmetic)."""
+    finite ``top`` > 0: their direction by :func:`motion.direction`, as there."""
     rad = np.hypot(u, v) / top
-    a = np.arctan2(-v, -u)
-    a[a <= -math.pi] = math.pi  # atan2's −π is +π in the half-open range, as motion's
+    a = np.asarray(motion.direction(-u, -v, reference="right-cw", units="rad"), np.float64)
     return _wheel_colors(a / math.pi, rad)
 
 
