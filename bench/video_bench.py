@@ -57,7 +57,10 @@ CLIPS = {
 
 BARE = """
 import sys, time, av, cv2
+one = sys.argv[2:] == ["one-core"]
+if one: cv2.setNumThreads(1)
 c = av.open(sys.argv[1]); s = c.streams.video[0]; s.thread_type = "AUTO"
+if one: s.thread_count = 1
 dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
 prev = None; n = 0
 for f in c.decode(s):
@@ -262,9 +265,13 @@ def main() -> None:
     own = f"flowdir video --method {m} --out rows.csv"
     annotated = f"{own} --annotate out.mp4"
     bare = "bare loop (PyAV + gray + DIS ultrafast)"
+    # The issue's premise is a loop that uses one core; OpenCV's DIS (parallel_for_) and
+    # PyAV's frame threads keep both busy. The loop held to one core shows what that gives.
+    bare1 = "bare loop on one core (cv2.setNumThreads(1), one decoder thread)"
     ultra = "flowdir video --method dis-ultrafast --out rows.csv"
     cmds = {
         bare: [sys.executable, "-c", BARE, clip],
+        bare1: [sys.executable, "-c", BARE, clip, "one-core"],
         own: ours_cmd(m),
         f"{own} --no-objects": ours_cmd(m, "--no-objects"),
         ultra: ours_cmd("dis-ultrafast"),
@@ -301,15 +308,28 @@ def main() -> None:
     print(f"\n## throughput, whole processes, median of {args.repeats} interleaved runs\n")
     # CPU s: what the process used on all its threads, start-up included; on a busy
     # machine it is steadier than wall time (two cores give at most 2 CPU s a second)
-    print("| command | s | pairs/s | ratio to bare loop | target | CPU s | CPU / bare loop |")
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| command | s | pairs/s | ratio to bare loop | target | CPU s | CPU / bare loop "
+        "| cores busy |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for k, t in med.items():
         print(
             f"| {k} | {t:.2f} | {pairs / t:.1f} | {mb / t:.2f} | {targets.get(k, '')} "
-            f"| {mcpu[k]:.2f} | {mcpu[k] / mcpu[bare]:.2f} |"
+            f"| {mcpu[k]:.2f} | {mcpu[k] / mcpu[bare]:.2f} | {mcpu[k] / t:.2f} |"
         )
+    # What 1.0× leaves: two cores for the bare loop's wall time, less what the loop uses
+    cores = os.cpu_count() or 1
+    spare = cores * mb - mcpu[bare]
+    print(
+        f"\nThe bare loop keeps {mcpu[bare] / mb:.2f} of {cores} cores busy: matching it "
+        f"leaves {spare:.2f} CPU s ({spare / pairs * 1e3:.2f} ms a pair) for everything "
+        "flowdir does beyond the loop (start-up, evidence, statistics, objects, rows)."
+    )
     ratio = mo / med[annotated]
     print(f"\nannotated / {args.method} alone, throughput: {ratio:.2f}× (target ≥ 0.75×)")
+    rounds = sorted(a / b for a, b in zip(times[own], times[annotated], strict=True))
+    print(f"  per round (each pair of runs side by side): {rounds[0]:.2f}–{rounds[-1]:.2f}×")
     cratio = mcpu[own] / mcpu[annotated]
     print(f"annotated / {args.method} alone, CPU: {cratio:.2f}×")
     if annotated in before_of and own in before_of:
