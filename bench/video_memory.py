@@ -9,23 +9,29 @@ runs as a child process per clip, and its peak resident memory
 printed. With ``--before SRC`` (a checkout's ``src``, e.g. made by ``git worktree add
 /tmp/before HEAD``) each clip also runs that code first (``PYTHONPATH``), interleaved,
 and the two runs' rows are compared (the same rows, or which columns differ).
+With ``--load N`` each measured run (before and after alike) shares the machine with N
+busy CPU processes (``while True: pass``), started before the run and killed after it:
+the pipeline's threads are then scheduled late, as on a machine others load too
+(several values, e.g. ``--load 0 2``, measure each clip under each, interleaved).
 Streaming means the peak does not grow with the length: give several lengths
 (``--minutes 0.25 1 3 10``); where 10 minutes take too long on a machine, the slope
 over the shorter ones is the measurement (MB per minute, least squares). Target:
 < 400 MB for a 10-minute clip.
 
 Run:  .venv/bin/python bench/video_memory.py [--minutes 0.25 10] [--fps 25] [--annotate]
-      [--before /tmp/before/src]
+      [--before /tmp/before/src] [--load 0 2]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from fractions import Fraction
 from pathlib import Path
 
@@ -66,6 +72,23 @@ subprocess.run([sys.executable, "-m", "flowdir", "video", *sys.argv[1:], "--quie
 r = resource.getrusage(resource.RUSAGE_CHILDREN)
 print(r.ru_maxrss, r.ru_utime + r.ru_stime)
 """
+
+
+@contextlib.contextmanager
+def busy(n: int) -> Iterator[None]:
+    """``n`` processes spinning on a CPU each while the block runs (0: none)."""
+    procs = [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL)
+        for _ in range(n)
+    ]
+    try:
+        time.sleep(0.2 if n else 0)  # running before the measured process starts
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
 
 
 def measure(
@@ -120,6 +143,13 @@ def main() -> None:
     ap.add_argument("--method", default="fast")
     ap.add_argument("--annotate", action="store_true", help="also with --annotate out.mp4")
     ap.add_argument("--before", type=Path, help="a checkout's src: also run it, interleaved")
+    ap.add_argument(
+        "--load",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="busy CPU processes beside each measured run (several: each, interleaved)",
+    )
     ap.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "flowdir-bench")
     args = ap.parse_args()
     args.workdir.mkdir(parents=True, exist_ok=True)
@@ -135,19 +165,28 @@ def main() -> None:
     if args.annotate:
         runs[" --annotate"] = ("--annotate", str(args.workdir / "annotated-1080p.mp4"))
     sides = {"": None} if args.before is None else {" (before)": args.before, "": None}
+    loads = {"": 0} if args.load == [0] else {f" load {n}": n for n in args.load}
     runs = {
-        side + name: (src, extra) for name, extra in runs.items() for side, src in sides.items()
+        side + name + lname: (src, extra, n)
+        for lname, n in loads.items()
+        for name, extra in runs.items()
+        for side, src in sides.items()
     }
     rows = []
     for minutes, frames, path in clips:
-        for name, (src, extra) in runs.items():
+        for name, (src, extra, n) in runs.items():
             out = args.workdir / f"rows{'-before' if src else ''}.parquet"
-            secs, cpu, mb = measure(path, args.method, out, *extra, src=src)
+            with busy(n):
+                secs, cpu, mb = measure(path, args.method, out, *extra, src=src)
             rows.append((name, minutes, frames, secs, frames / secs, cpu / frames * 1e3, mb))
             print(f"  {path.name}{name}: {secs:.0f} s, {cpu:.0f} s CPU, {mb:.0f} MB", flush=True)
             if src is None and args.before is not None:
                 print(f"    {same_rows(args.workdir / 'rows-before.parquet', out)}", flush=True)
-    print(f"\nflowdir video --method {args.method}, {W}×{H} at {args.fps} fps\n")
+    under = ", ".join(f"{n} busy CPU process{'es' * (n != 1)}" for n in args.load)
+    print(
+        f"\nflowdir video --method {args.method}, {W}×{H} at {args.fps} fps, "
+        f"on {os.cpu_count()} cores with {under} beside each run\n"
+    )
     print("| run | minutes | frames | seconds | frames/s | CPU ms/frame | peak RSS MB |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
