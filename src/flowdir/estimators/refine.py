@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import functools
 import os
-import sys
-import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
@@ -30,35 +28,6 @@ Solver = Callable[[NDArray[np.uint8], NDArray[np.uint8]], Flow]
 def _pool() -> ThreadPoolExecutor:
     # OpenCV releases the GIL: the two flow components' weighted medians run side by side.
     return ThreadPoolExecutor(max(2, os.cpu_count() or 2), thread_name_prefix="flowdir-median")
-
-
-#: Frames whose float32 plane (width × height × 4 bytes) is at least this big, bytes,
-#: have :func:`halved` write into the calling thread's previous flow buffer where
-#: nothing holds it any more (1280×720 and up, as ``video.memory.LARGE_PLANE``).
-REUSE_PLANE = 3 << 20
-
-_buffers = threading.local()
-
-
-def _flow_buffer(h: int, w: int) -> NDArray[np.float32]:
-    """An uninitialised (2, h, w) float32 buffer for :func:`halved` to fill.
-
-    On large frames (a plane of :data:`REUSE_PLANE` bytes or more) it is this thread's
-    last one when nothing else refers to it (no flow, view or result of it is alive:
-    every numpy view holds its base), so the pages are not faulted in afresh each pair
-    (a freed 16 MB buffer goes back to the kernel, see ``video.memory.fit_frames``).
-    A buffer still referred to is never handed out again: a new one is made.
-    """
-    if h * w * 4 < REUSE_PLANE:
-        return np.empty((2, h, w), np.float32)
-    buf = getattr(_buffers, "flow", None)
-    # references: the thread-local slot, `buf` and getrefcount's argument
-    if buf is not None and buf.shape == (2, h, w) and sys.getrefcount(buf) == 3:
-        return buf
-    _buffers.flow = None  # a held buffer stays its holder's; this thread's next one is new
-    buf = np.empty((2, h, w), np.float32)
-    _buffers.flow = buf
-    return buf
 
 
 def upsampled(solver: Solver, frame0: NDArray, frame1: NDArray, scale: float) -> Flow:
@@ -97,10 +66,6 @@ def halved(solver: Solver, frame0: NDArray, frame1: NDArray) -> Flow:
         (dx, dy) in px of the full frames. For an exact halving it is the (H, W, 2) view
         of a (2, H, W) buffer (each component contiguous), and the solver's own array
         (when it owns its data) has been scaled in place: solvers return a new array.
-        On large frames the buffer is the calling thread's previous one once nothing
-        refers to that any more (:func:`_flow_buffer`): on 1080p 1.2 s less system
-        time on 375 frames (2.2 → 1.0 s of ≈41 s CPU, 4 interleaved runs each), the
-        same flow bit for bit.
     """
     h, w = frame0.shape[:2]
     # a read-only video frame's copy is made once for the two pairs it belongs to
@@ -116,7 +81,7 @@ def halved(solver: Solver, frame0: NDArray, frame1: NDArray) -> Flow:
         # in place when the solver's array owns its data (DIS returns a new one per call)
         half = small if small.flags.owndata and small.flags.writeable else small.copy()
         half *= np.float32(2)
-        out = _flow_buffer(h, w)
+        out = np.empty((2, h, w), np.float32)
         for c in range(2):
             cv2.resize(half[..., c], (w, h), dst=out[c], interpolation=cv2.INTER_LINEAR)
         return out.transpose(1, 2, 0)

@@ -74,11 +74,9 @@ def fit_frames(width: int, height: int) -> int | None:
     the slice-threaded decoder and 2 frames prefetched: 420 → 379 MB on 15 s, 433 →
     389 MB on 1 minute). Fresh pages cost ≈4 ms of system time per 1080p pair (95 →
     99–101 ms CPU a frame; a frame-sized threshold costs no more than a plane-sized
-    one, the flow's pages are most of it); the flow's buffer is now each worker
-    thread's own, reused once nothing holds it (``refine.halved``: 2.2 → 1.0 s of
-    system time on 375 frames, peak within 1–3 MB). Smaller frames keep the 32 MiB
-    threshold: their buffers are reused, page faults would cost up to 8% there, and
-    their holes are small.
+    one, the flow's pages are most of it). Smaller frames keep the 32 MiB threshold:
+    their buffers are reused, page faults would cost up to 8% there, and their holes
+    are small.
 
     Parameters
     ----------
